@@ -1,0 +1,106 @@
+cmake_minimum_required(VERSION 3.25)
+project(otter_dock VERSION 0.1.0 LANGUAGES CXX)
+
+# ---- Options ---------------------------------------------------------------------------------
+option(OTTER_NATIVE "Compile for the host's SIMD (-march=native)" ON)
+option(OTTER_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(OTTER_BUILD_BENCH "Build the Google Benchmark suite" ON)
+option(OTTER_WITH_TORCH "Build the LibTorch learner, otter_train and otter_eval" ON)
+option(OTTER_VEC_REPORT "Print GCC's vectorisation report for the dynamics kernel" OFF)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+
+# Where ../shared lives (reference trajectories, docs). CI lays it beside the clone.
+set(OTTER_SHARED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared" CACHE PATH "Path to the shared/ folder")
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenMP REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(TOMLPP REQUIRED IMPORTED_TARGET tomlplusplus)
+
+# Common compile options for project targets. No -ffast-math: results must be reproducible and
+# NaN checks must work. FMA contraction is allowed (same code path for every vessel, so it does not
+# break determinism).
+add_library(otter_options INTERFACE)
+target_compile_options(otter_options INTERFACE -Wall -Wextra -Wno-unused-parameter -Wno-maybe-uninitialized -ffp-contract=fast
+                       $<$<BOOL:${OTTER_NATIVE}>:-march=native>)
+target_compile_definitions(otter_options INTERFACE OTTER_SHARED_DIR="${OTTER_SHARED_DIR}"
+                           OTTER_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+
+# ---- Core simulation library (no LibTorch) ---------------------------------------------------
+file(GLOB OTTER_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+add_library(otter_core STATIC ${OTTER_CORE_SOURCES})
+target_include_directories(otter_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(otter_core PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX PkgConfig::TOMLPP
+                      PRIVATE otter_options)
+set_target_properties(otter_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+if(OTTER_VEC_REPORT)
+  set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/src/dynamics.cpp PROPERTIES
+                              COMPILE_OPTIONS "-fopt-info-vec-optimized")
+endif()
+
+if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/otter_rollout.cpp)
+  add_executable(otter_rollout tools/otter_rollout.cpp)
+  target_link_libraries(otter_rollout PRIVATE otter_core otter_options CLI11::CLI11)
+endif()
+
+# ---- Learner (LibTorch) ----------------------------------------------------------------------
+if(OTTER_WITH_TORCH)
+  find_package(Torch REQUIRED)
+  file(GLOB OTTER_RL_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/train/lib/*.cpp)
+  add_library(otter_rl STATIC ${OTTER_RL_SOURCES})
+  target_include_directories(otter_rl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/train/include)
+  target_link_libraries(otter_rl PUBLIC otter_core ${TORCH_LIBRARIES} PRIVATE otter_options)
+
+  foreach(tool otter_train otter_eval)
+    if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/train/${tool}.cpp)
+      add_executable(${tool} train/${tool}.cpp)
+      target_link_libraries(${tool} PRIVATE otter_rl otter_options CLI11::CLI11)
+    endif()
+  endforeach()
+endif()
+
+# ---- Tests: one executable per tests/test_*.cpp (tests/rl/ need LibTorch) --------------------
+if(OTTER_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  file(GLOB OTTER_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/test_*.cpp)
+  if(OTTER_WITH_TORCH)
+    file(GLOB OTTER_RL_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/rl/test_*.cpp)
+    list(APPEND OTTER_TESTS ${OTTER_RL_TESTS})
+  endif()
+  foreach(src ${OTTER_TESTS})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/tests)
+    target_link_libraries(${name} PRIVATE otter_core otter_options GTest::gtest_main)
+    if(src MATCHES "/tests/rl/")
+      target_link_libraries(${name} PRIVATE otter_rl)
+    endif()
+    target_compile_definitions(${name} PRIVATE OTTER_BUILD_DIR="${CMAKE_BINARY_DIR}")
+    gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
+  endforeach()
+endif()
+
+# ---- Benchmarks ------------------------------------------------------------------------------
+if(OTTER_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  file(GLOB OTTER_BENCHES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench/bench_*.cpp)
+  foreach(src ${OTTER_BENCHES})
+    get_filename_component(name ${src} NAME_WE)
+    add_executable(${name} ${src})
+    target_link_libraries(${name} PRIVATE otter_core otter_options benchmark::benchmark)
+    if(src MATCHES "bench_(train|ppo|learner)")
+      target_link_libraries(${name} PRIVATE otter_rl)
+    endif()
+  endforeach()
+endif()
