@@ -1,0 +1,198 @@
+// Configuration of a docking task and of a training run (docs/docking-task.md).
+//
+// Everything a user may want to change without recompiling lives here: the task (world, initial
+// state, currents, sensors, observation scaling, reward, success conditions, step size, propeller
+// model) and the learner. Files are TOML (configs/*.toml) and are read strictly: an unknown key, a
+// wrong type or an invalid value is an error that names the key and its line. Keys that a file
+// leaves out keep the defaults below (which are the thesis's case 3 with measured current).
+//
+// Angles in files are in degrees (keys end in _deg); the structs keep the same units as the file
+// so a resolved config round-trips exactly. Conversions to radians happen where they are used.
+#pragma once
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace otter {
+
+enum class PropellerModel { instant, lag };
+
+// [sim]: how the physics is stepped.
+struct SimConfig {
+  double h = 0.05;                 // control period [s] (case 1: 0.02)
+  int substeps = 1;                // physics substeps per control period (h / substeps each)
+  PropellerModel propeller = PropellerModel::instant;  // "instant" or "lag" (T_n = 0.1 s)
+  int max_steps = 3000;            // episode limit n_max [control steps]
+};
+
+// [world]: the operating area and the dock (§1).
+struct WorldConfig {
+  double x_min = -2.0, x_max = 10.0;   // [m] north
+  double y_min = -5.0, y_max = 5.0;    // [m] east
+  double x_d = 0.0, y_d = 0.0;         // dock position [m]
+  double psi_d_deg = 180.0;            // desired heading [deg]
+};
+
+// [init]: the uniform initial-state distribution (§2).
+struct InitConfig {
+  double x0_min = 5.0, x0_max = 9.5;   // [m]
+  double y0_min = -4.0, y0_max = 4.0;  // [m]
+  // psi0 ~ U[psi_d - span, psi_d] if y0 < 0 else U[psi_d, psi_d + span] [deg]
+  double psi0_span_deg = 30.0;
+  double u0_min = 0.8, u0_max = 1.2;   // [m/s]
+};
+
+// [current]: a constant ocean current per episode (§3). beta_c is the direction it flows towards.
+struct CurrentConfig {
+  bool enabled = true;
+  double speed_min = 0.0, speed_max = 0.5;        // [m/s]
+  double dir_min_deg = 120.0, dir_max_deg = 240.0;  // [deg]
+};
+
+// [sensors]: white Gaussian measurement noise, no bias (§4). enabled = false gives exact
+// measurements (case 1).
+struct SensorConfig {
+  bool enabled = true;
+  double sigma_pos = 0.02;              // x, y [m]
+  double sigma_psi_deg = 0.1;           // heading [deg]
+  double sigma_u = 0.001;               // surge speed [m/s] (DVL)
+  double sigma_v = 0.001;               // sway speed [m/s] (DVL)
+  double sigma_r_deg_s = 0.1;           // yaw rate [deg/s]
+  double sigma_current_speed = 0.001;   // measured current speed [m/s] (DVL)
+  double sigma_current_dir_deg = 0.0;   // measured current direction [deg]
+};
+
+// [obs]: observation layout and fixed scaling into about [-1, 1] (§5).
+// x1 = [x~/pos_scale, y~/pos_scale, e_psi/pi, u/u_scale, v/v_scale, r/r_scale, e_d/e_d_scale,
+//       2 n / n_max - 1]; x2 = x1 + [V_c/current_speed_scale,
+//       (beta_c - current_dir_center_deg)/current_dir_scale_deg].
+struct ObsConfig {
+  bool measured_current = true;    // x2 (true) or x1 (false)
+  double pos_scale = 10.0;         // [m]
+  double u_scale = 2.0;            // [m/s]
+  double v_scale = 1.0;            // [m/s]
+  double r_scale = 1.0;            // [rad/s]
+  double e_d_scale = 10.0;         // [m]
+  double current_speed_scale = 0.5;      // [m/s]
+  double current_dir_center_deg = 180.0;  // [deg]
+  double current_dir_scale_deg = 60.0;    // [deg]
+};
+
+// [reward]: every term of §7 (table 6.2, 6.10).
+struct RewardConfig {
+  double C_ed = 2.0, C_edd = 1.0, K = 20.0, C_epsi = 1.5, C_u = 2.0, C_n = 3.0, C_adot = 0.02;
+  double s_ed = 2.5, s_epsi = 0.17, s_u = 0.05, alpha = 0.0, beta = 1.5;
+  double u_d_far = 1.0;       // desired surge when e_d >= e_d_near [m/s]
+  double u_d_near = 0.2;      // desired surge when e_d < e_d_near [m/s]
+  double e_d_near = 3.0;      // [m] switch for u_d and the r_epsi condition
+  double dock_bonus = 300.0;  // g, paid on docking
+  double fail_penalty = -200.0;  // f, paid on out of bounds or step limit
+};
+
+// [dock]: the success conditions of §8, all at once.
+struct DockConfig {
+  double e_d_max = 1.0;          // [m]
+  double x_min = 0.0;            // x >= x_min [m]
+  double u_min = 0.0, u_max = 0.2;  // [m/s]
+  double e_psi_max_deg = 45.0;   // [deg]
+};
+
+// The whole task.
+struct TaskConfig {
+  std::string name = "case3_dvl";
+  SimConfig sim;
+  WorldConfig world;
+  InitConfig init;
+  CurrentConfig current;
+  SensorConfig sensors;
+  ObsConfig obs;
+  RewardConfig reward;
+  DockConfig dock;
+};
+
+// [ppo]: the learner (train/). Defaults are the project's, chosen by measurement.
+struct PPOConfig {
+  std::vector<int> actor_hidden{64, 64};
+  std::vector<int> critic_hidden{64, 64};
+  std::string activation = "tanh";     // "tanh" or "relu"
+  double log_std_init = -0.5;
+  double lr = 3e-4;
+  bool anneal_lr = true;
+  double adam_eps = 1e-5;
+  double gamma = 0.995;
+  double gae_lambda = 0.95;
+  int steps_per_env = 64;               // rollout length per iteration
+  int epochs = 4;
+  int minibatches = 4;
+  double clip_coef = 0.2;
+  bool clip_vloss = false;
+  double vf_coef = 0.5;
+  double ent_coef = 0.0;
+  double max_grad_norm = 0.5;
+  double target_kl = 0.0;               // 0 = no early stop
+  bool norm_obs = true;
+  double obs_clip = 10.0;
+  bool norm_reward = true;              // scale by running std of the discounted return
+  double reward_clip = 10.0;
+  bool bootstrap_truncated = true;      // truncated episodes bootstrap from V(final obs)
+};
+
+// [train]: the run.
+struct TrainConfig {
+  int envs = 4096;
+  std::uint64_t seed = 1;
+  int threads = 0;                  // 0 = all cores
+  std::int64_t total_steps = 200'000'000;
+  double minutes = 0.0;             // > 0: stop after this wall time (whichever comes first)
+  int checkpoint_every = 10;        // iterations
+  int log_every = 1;                // iterations
+};
+
+// A whole run: task + learner + run settings. A task file may hold only the task tables.
+struct RunConfig {
+  TaskConfig task;
+  PPOConfig ppo;
+  TrainConfig train;
+};
+
+// Error raised for any bad configuration; what() names the key (dotted, e.g. "reward.C_ed") and,
+// where known, the source and line.
+struct ConfigError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+// Parse TOML text. `source` names the file in messages. Unknown tables or keys, wrong types and
+// invalid values throw ConfigError.
+RunConfig parse_run_config(const std::string& toml_text, const std::string& source = "<string>");
+RunConfig load_run_config(const std::string& path);
+// Several files merged in order (e.g. configs/case1.toml configs/ppo_thesis.toml): each file is
+// read strictly onto the result of the previous ones (later files override their keys), then the
+// merged config is validated once; errors name the file that last set the key.
+RunConfig load_run_config_files(const std::vector<std::string>& paths);
+// The task part only (tables [ppo] and [train] are then errors).
+TaskConfig parse_task_config(const std::string& toml_text, const std::string& source = "<string>");
+TaskConfig load_task_config(const std::string& path);
+
+// Apply one override "table.key=value" (value in TOML syntax, e.g. reward.C_ed=2.5,
+// sim.propeller="lag", ppo.actor_hidden=[400,300]). Validates like a file.
+void apply_override(RunConfig& cfg, const std::string& assignment);
+
+// The fully resolved config as TOML, every key present. parse_run_config(to_toml(c)) == c.
+std::string to_toml(const RunConfig& cfg);
+std::string to_toml(const TaskConfig& cfg);
+
+// Throws ConfigError naming the first invalid key (h <= 0, negative sigma, empty range, ...).
+void validate(const RunConfig& cfg);
+void validate(const TaskConfig& cfg);
+
+// Every field; doubles compare bit for bit (so -0.0 != 0.0 and a NaN equals itself).
+bool operator==(const TaskConfig& a, const TaskConfig& b);
+bool operator==(const RunConfig& a, const RunConfig& b);
+inline bool operator!=(const TaskConfig& a, const TaskConfig& b) { return !(a == b); }
+inline bool operator!=(const RunConfig& a, const RunConfig& b) { return !(a == b); }
+
+const char* to_string(PropellerModel p);
+
+}  // namespace otter
