@@ -1,0 +1,123 @@
+// The batched docking environment of docs/docking-task.md (thesis ch. 5–6): N Otters stepped in
+// lock-step with the float dynamics, noisy sensors, observation x1/x2, the reward of §7, the
+// termination of §8 and same-step autoreset (see vec_env.hpp).
+//
+// Order of one step (fixed here, for every env): sanitise actions -> map to propeller commands ->
+// physics (substeps) -> true-state termination and reward -> episode bookkeeping -> autoreset of
+// ended envs -> measurements (sensor noise) -> observations.
+//
+// Randomness is counter-based, keyed by (seed, env, episode, purpose, step), so env k's trajectory
+// is the same for any thread count and any batch size.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "otter/batch_state.hpp"
+#include "otter/config.hpp"
+#include "otter/docking_task.hpp"
+#include "otter/dynamics.hpp"
+#include "otter/model.hpp"
+#include "otter/vec_env.hpp"
+
+namespace otter {
+
+// Reward terms of §7, one array each (num_envs), written every step. The total reward is
+// r_ed + r_ed_dot + r_epsi + r_u - r_n - r_adot + terminal.
+enum RewardTerm : int { kRed = 0, kRedDot, kRepsi, kRu, kRn, kRadot, kTerminal, kNumRewardTerms };
+const char* reward_term_name(int term);
+
+// Initial conditions of one episode, drawn by the env or given by the caller (evaluation).
+struct EpisodeInit {
+  double x0 = 9.0, y0 = 0.0;   // [m]
+  double psi0 = 3.14159265358979323846;  // [rad]
+  double u0 = 1.0;             // [m/s]
+  double V_c = 0.0;            // current speed [m/s]
+  double beta_c = 0.0;         // direction the current flows towards [rad]
+};
+
+class DockingEnv final : public VecEnv {
+ public:
+  // threads: OpenMP threads for step() (0 = all cores).
+  DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed = 0, int threads = 0);
+  ~DockingEnv() override;
+
+  int num_envs() const override { return n_; }
+  int obs_dim() const override { return obs_dim_; }
+  int act_dim() const override { return 2; }
+
+  void reset(std::uint64_t seed) override;
+  void step(const float* actions, std::size_t count) override;
+
+  const float* obs() const override { return obs_.data(); }
+  const float* final_obs() const override { return final_obs_.data(); }
+  const float* reward() const override { return reward_.data(); }
+  const std::uint8_t* terminated() const override { return terminated_.data(); }
+  const std::uint8_t* truncated() const override { return truncated_.data(); }
+  const std::vector<EpisodeStats>& finished() const override { return finished_; }
+
+  // Each reward term of the last step (num_envs floats), see RewardTerm.
+  const float* reward_term(int term) const { return terms_[term].data(); }
+  // Outcome of the episode that ended in the last step (running if it did not end), num_envs.
+  const std::uint8_t* outcome() const { return outcome_.data(); }
+
+  // Evaluation: instead of drawing initial states, start env i's next episodes from `init`
+  // (applies at reset() and at every autoreset of env i until cleared).
+  void set_fixed_init(int env, const EpisodeInit& init);
+  void clear_fixed_init(int env);
+  // The initial conditions of env i's current episode.
+  const EpisodeInit& episode_init(int env) const { return init_[env]; }
+
+  // True state (for evaluation, plots and tests). Read-only.
+  const BatchState<float>& state() const { return state_; }
+  VesselState true_state(int env) const { return state_.vessel(env); }
+  // Overwrite env i's true state mid-episode (tests and tools; e.g. to inject a fault). The next
+  // step() continues from it; the current observation row is not rewritten.
+  void set_true_state(int env, const VesselState& s);
+  int episode_step(int env) const { return steps_[env]; }
+  std::int64_t episode_index(int env) const { return episode_[env]; }
+  const InputCounters& counters() const { return counters_; }
+  const TaskConfig& config() const { return cfg_; }
+  const OtterModel& model() const { return model_; }
+  int threads() const { return threads_; }
+  void set_threads(int threads);
+
+  // Map a normalised action in [-1, 1] to a shaft speed [rad/s] (§6): piecewise linear,
+  // 0 -> 0, +1 -> n_max, -1 -> n_min.
+  double action_to_n(double a) const;
+
+ private:
+  void begin_episode(int env);               // draw/apply the initial state of env's next episode
+  void observe(int env, float* row) const;   // measure (sensor noise) and write one observation row
+  void task_step(int env);                   // reward, termination, bookkeeping, autoreset
+
+  TaskConfig cfg_;
+  task::TaskConstants tc_;
+  OtterModel model_;
+  KernelConstants<float> kc_;
+  StepOptions opts_;
+  Equilibrium eq_{};
+  int n_ = 0, obs_dim_ = 0, threads_ = 1;
+  std::uint64_t seed_ = 0;
+
+  BatchState<float> state_;
+  AlignedVector<float> obs_, final_obs_, reward_;
+  std::array<AlignedVector<float>, kNumRewardTerms> terms_;
+  AlignedVector<std::uint8_t> terminated_, truncated_, outcome_;
+  std::vector<EpisodeStats> finished_;
+  // Per-env episode bookkeeping.
+  std::vector<int> steps_;
+  std::vector<std::int64_t> episode_;
+  std::vector<double> ret_;
+  std::vector<double> e_d_prev_;
+  AlignedVector<float> a_cur_[2], a_prev_[2];   // sanitised normalised actions
+  std::vector<EpisodeInit> init_;
+  std::vector<std::uint8_t> has_fixed_init_;
+  std::vector<EpisodeInit> fixed_init_;
+  std::vector<EpisodeStats> ended_;             // per env, valid where outcome_ != running
+  InputCounters counters_;
+};
+
+}  // namespace otter

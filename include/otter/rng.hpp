@@ -1,0 +1,56 @@
+// Counter-based random numbers: every draw is a pure function of (seed, env, episode, purpose,
+// counter), so results never depend on the thread count, the batch size or the order of calls.
+//
+// The generator is a chain of 64-bit finalisers (SplitMix64 / Stafford "Mix13"): statistically
+// good for simulation (not for cryptography), branch-free and cheap.
+#pragma once
+
+#include <cmath>
+#include <cstdint>
+
+namespace otter::rng {
+
+// What a stream is for; part of the key so streams never overlap.
+enum Purpose : std::uint64_t {
+  kInit = 1,        // initial state and current of an episode
+  kSensor = 2,      // measurement noise
+  kPolicy = 3,      // random actions (tools)
+  kUser = 100,      // first value free for callers
+};
+
+inline constexpr std::uint64_t mix64(std::uint64_t z) {
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return z ^ (z >> 31);
+}
+
+// A stream key: (seed, env, episode, purpose) hashed once; draws then hash (key, counter).
+struct Stream {
+  std::uint64_t key;
+  static constexpr Stream make(std::uint64_t seed, std::uint64_t env, std::uint64_t episode,
+                               std::uint64_t purpose) {
+    std::uint64_t k = mix64(seed + 0x9e3779b97f4a7c15ULL);
+    k = mix64(k ^ (env * 0xd1b54a32d192ed03ULL + 0x8cb92ba72f3d8dd7ULL));
+    k = mix64(k ^ (episode * 0xaef17502108ef2d9ULL + 0x2545f4914f6cdd1dULL));
+    k = mix64(k ^ (purpose * 0xf1357aea2e62a9c5ULL + 0x3c6ef372fe94f82bULL));
+    return Stream{k};
+  }
+  constexpr std::uint64_t bits(std::uint64_t counter) const {
+    return mix64(key ^ mix64(counter * 0x9e3779b97f4a7c15ULL + 0x632be59bd9b4e019ULL));
+  }
+  // Uniform in [0, 1) with 53 random bits.
+  double uniform(std::uint64_t counter) const {
+    return static_cast<double>(bits(counter) >> 11) * 0x1.0p-53;
+  }
+  double uniform(std::uint64_t counter, double lo, double hi) const {
+    return lo + (hi - lo) * uniform(counter);
+  }
+  // Standard normal (Box–Muller on draws 2c and 2c + 1); `counter` indexes the normal.
+  double normal(std::uint64_t counter) const {
+    const double u1 = 1.0 - uniform(2 * counter);  // (0, 1]
+    const double u2 = uniform(2 * counter + 1);
+    return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586476925 * u2);
+  }
+};
+
+}  // namespace otter::rng

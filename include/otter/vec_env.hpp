@@ -1,0 +1,62 @@
+// A batched environment interface that any trainer can drive without copies.
+//
+// N environments step in lock-step. The caller passes actions (N x act_dim, float, row-major) and
+// reads the results from buffers the environment owns, which stay at the same addresses for the
+// environment's lifetime (wrap them, e.g. with torch::from_blob, once).
+//
+// Autoreset: same-step. When env i's episode ends in step(), terminated[i] or truncated[i] is 1,
+// final_obs row i holds the last observation of the ended episode, and obs row i already holds the
+// first observation of env i's next episode. Rows of final_obs for envs that did not end are
+// unspecified.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace otter {
+
+enum class Outcome : std::uint8_t { running = 0, docked = 1, out_of_bounds = 2, step_limit = 3, diverged = 4 };
+const char* to_string(Outcome o);
+
+// Statistics of one finished episode, reported in the step it ended.
+struct EpisodeStats {
+  int env = 0;
+  std::int64_t episode = 0;  // per-env episode counter (0-based)
+  double ret = 0.0;          // undiscounted return
+  int length = 0;            // control steps
+  Outcome outcome = Outcome::running;
+};
+
+// Counters of bad input since the last reset().
+struct InputCounters {
+  std::int64_t nonfinite_actions = 0;  // NaN/inf action components replaced by 0
+  std::int64_t clipped_actions = 0;    // components clipped into [-1, 1]
+  std::int64_t diverged = 0;           // vessels whose state went non-finite
+};
+
+class VecEnv {
+ public:
+  virtual ~VecEnv() = default;
+
+  virtual int num_envs() const = 0;
+  virtual int obs_dim() const = 0;
+  virtual int act_dim() const = 0;
+
+  // Start every env afresh. The same seed repeats everything that follows.
+  virtual void reset(std::uint64_t seed) = 0;
+  // Step all envs with actions (num_envs x act_dim, row-major). Throws std::invalid_argument if
+  // `count` != num_envs * act_dim.
+  virtual void step(const float* actions, std::size_t count) = 0;
+
+  // Buffers written by reset()/step(), owned by the env, fixed addresses.
+  virtual const float* obs() const = 0;          // num_envs x obs_dim
+  virtual const float* final_obs() const = 0;    // num_envs x obs_dim (rows of ended episodes)
+  virtual const float* reward() const = 0;       // num_envs
+  virtual const std::uint8_t* terminated() const = 0;  // num_envs, 0/1
+  virtual const std::uint8_t* truncated() const = 0;   // num_envs, 0/1
+  // Episodes that ended in the last step(), in env order.
+  virtual const std::vector<EpisodeStats>& finished() const = 0;
+};
+
+}  // namespace otter
