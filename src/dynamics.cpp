@@ -110,7 +110,9 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, b
     const T n2s = std::min(std::max(n2, k.n_min), k.n_max);
     const T T1 = thrust(k, n1s), T2 = thrust(k, n2s);
     const T tau_X = T1 + T2;
-    const T tau_N = -k.l1 * T1 - k.l2 * T2;
+    // Equal thrusts give exactly zero yaw moment (a straight run must stay straight, §7): with FMA
+    // contraction -l1 T1 - l2 T2 would leave the rounding error of one product.
+    const T tau_N = n1s == n2s ? -(k.l1 + k.l2) * T1 : -k.l1 * T1 - k.l2 * T2;
 
     // §4.2 C_RB nu_r = [f ; rg x f + w x (Ig w)], f = m_tot (w x v_r + w x (w x rg)).
     const T wxrg0 = q * rg2 - r * rg1, wxrg1 = r * rg0 - p * rg2, wxrg2 = p * rg1 - q * rg0;
@@ -310,7 +312,7 @@ Derivatives derivatives_reference(const OtterModel& md, const VesselState& s, co
   const double T1 = propeller_thrust(md, n1), T2 = propeller_thrust(md, n2);
   Vec6 tau = Vec6::Zero();
   tau(0) = T1 + T2;
-  tau(5) = -md.p.l1 * T1 - md.p.l2 * T2;
+  tau(5) = T1 == T2 ? -(md.p.l1 + md.p.l2) * T1 : -md.p.l1 * T1 - md.p.l2 * T2;
 
   Vec6 tau_damp = -(md.D_diag.asDiagonal() * nu_r);
   tau_damp(5) -= md.p.yaw_nl * md.D_diag(5) * std::abs(nu_r(5)) * nu_r(5);
