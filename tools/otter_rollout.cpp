@@ -2,6 +2,8 @@
 //
 //   otter_rollout replay --input REF.csv --current-speed V --current-dir-deg B
 //                        --propeller lag|instant --precision double|float --out OUT.csv [--substeps S]
+//   otter_rollout env [--config FILE] --envs N --steps T --seed S --threads K --policy random|zero
+//                     --out FILE.csv
 //
 // replay: steps one vessel with the batched kernel through the commands of a trajectory CSV
 // (format of shared/reference/otter/README.md), starting from its row 0, and writes the
@@ -16,9 +18,13 @@
 #include <cmath>
 #include <cstdio>
 #include <exception>
+#include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "otter/config.hpp"
+#include "otter/docking_env.hpp"
+#include "otter/rng.hpp"
 #include "otter/model.hpp"
 #include "otter/reference_csv.hpp"
 
@@ -76,17 +82,69 @@ int run_replay(const ReplayArgs& a) {
 }
 
 // ---- env -------------------------------------------------------------------------------------
-// TODO(lead): `otter_rollout env ...` (rollouts of the docking environment). Fill EnvArgs,
-// add_env (options) and run_env (work); main() already dispatches to it.
-struct EnvArgs {};
+// env: steps N docking envs for T steps with zero actions or uniformly random ones (each env's
+// own counter-based stream, keyed by (seed, env, step)), and writes one row per env per step:
+// step,env,obs_0..obs_{d-1},reward,terminated,truncated (%.17g, flags 0/1). Step 0 is the reset
+// observation (reward 0, flags 0). The output is byte-identical for any --threads, and env k's
+// rows do not depend on --envs.
+struct EnvArgs {
+  std::string config, out, policy = "random";
+  int envs = 16, steps = 100, threads = 0;
+  std::uint64_t seed = 0;
+};
 
-CLI::App* add_env(CLI::App& app, EnvArgs& /*a*/) {
-  return app.add_subcommand("env", "Roll out the docking environment (not implemented yet)");
+CLI::App* add_env(CLI::App& app, EnvArgs& a) {
+  CLI::App* sub = app.add_subcommand("env", "Roll out the docking environment with random or zero actions");
+  sub->add_option("--config", a.config, "Task config TOML (default: built-in case 3, measured current)");
+  sub->add_option("--envs", a.envs, "Number of envs N")->check(CLI::Range(1, 1 << 24));
+  sub->add_option("--steps", a.steps, "Steps T")->check(CLI::Range(0, 1 << 30));
+  sub->add_option("--seed", a.seed, "Seed");
+  sub->add_option("--threads", a.threads, "OpenMP threads (0 = all cores)")->check(CLI::Range(0, 1024));
+  sub->add_option("--policy", a.policy, "Actions")->check(CLI::IsMember({"random", "zero"}));
+  sub->add_option("--out", a.out, "Output CSV")->required();
+  return sub;
 }
 
-int run_env(const EnvArgs& /*a*/) {
-  std::fprintf(stderr, "otter_rollout env: not implemented yet\n");
-  return 2;
+int run_env(const EnvArgs& a) {
+  const otter::TaskConfig cfg = a.config.empty() ? otter::TaskConfig{} : otter::load_task_config(a.config);
+  otter::DockingEnv env(cfg, a.envs, a.seed, a.threads);
+  std::FILE* f = std::fopen(a.out.c_str(), "wb");
+  if (!f) throw std::runtime_error("cannot write '" + a.out + "'");
+  const int d = env.obs_dim();
+  std::string line = "step,env";
+  for (int j = 0; j < d; ++j) line += ",obs_" + std::to_string(j);
+  line += ",reward,terminated,truncated\n";
+  std::fputs(line.c_str(), f);
+  char buf[64];
+  auto write_rows = [&](int step, bool with_result) {
+    for (int i = 0; i < a.envs; ++i) {
+      line = std::to_string(step) + "," + std::to_string(i);
+      const float* row = env.obs() + static_cast<std::size_t>(i) * d;
+      for (int j = 0; j < d; ++j) {
+        std::snprintf(buf, sizeof buf, ",%.17g", static_cast<double>(row[j]));
+        line += buf;
+      }
+      std::snprintf(buf, sizeof buf, ",%.17g,%d,%d\n", with_result ? static_cast<double>(env.reward()[i]) : 0.0,
+                    with_result ? env.terminated()[i] : 0, with_result ? env.truncated()[i] : 0);
+      line += buf;
+      std::fputs(line.c_str(), f);
+    }
+  };
+  write_rows(0, false);
+  std::vector<float> actions(2 * static_cast<std::size_t>(a.envs), 0.f);
+  for (int k = 0; k < a.steps; ++k) {
+    if (a.policy == "random") {
+      for (int i = 0; i < a.envs; ++i) {
+        const auto s = otter::rng::Stream::make(a.seed, static_cast<std::uint64_t>(i), 0, otter::rng::kPolicy);
+        actions[2 * i] = static_cast<float>(s.uniform(2 * static_cast<std::uint64_t>(k), -1.0, 1.0));
+        actions[2 * i + 1] = static_cast<float>(s.uniform(2 * static_cast<std::uint64_t>(k) + 1, -1.0, 1.0));
+      }
+    }
+    env.step(actions.data(), actions.size());
+    write_rows(k + 1, true);
+  }
+  if (std::fclose(f) != 0) throw std::runtime_error("error writing '" + a.out + "'");
+  return 0;
 }
 
 }  // namespace
