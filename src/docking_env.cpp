@@ -1,14 +1,32 @@
 // The batched docking environment (docs/docking-task.md), see docking_env.hpp for the contract.
+//
+// Layout of one step. Each thread owns a contiguous range of whole blocks (kBlock envs) and runs,
+// block by block (so a block's data stays in L1):
+//   1. actions: sanitise (non-finite -> 0, clip; counted), map to propeller commands   [lanes]
+//   2. physics: step_blocks() of the float dynamics kernel                              [lanes]
+//   3. task: true-state errors, reward terms, provisional outcome, flags               [lanes]
+//   4. rare scalar pass over flagged lanes only: outcomes within float rounding of a success
+//      threshold are re-decided with the double reference functions (task::docked, ...), and
+//      the final observation of diverged envs is kept
+//   5. observations: counter-based sensor noise (Box–Muller in float), scaling         [lanes]
+//   6. rare scalar pass over ended envs: final_obs, episode stats, autoreset (begin_episode),
+//      then the block's observations again for the new episodes                         [lanes]
+// "[lanes]" parts are `#pragma omp simd` loops over the kBlock lanes of structure-of-arrays data
+// with branch-free float math (simd_math.hpp, docking_task.hpp lane forms): every env runs the same
+// instructions whatever N, the block it falls in and the thread count are, so results are bitwise
+// reproducible. The partial last block is padded (zero actions, its padded lanes never reported).
 #include "otter/docking_env.hpp"
 
 #include <omp.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 #include <string>
 
 #include "otter/rng.hpp"
+#include "otter/simd_math.hpp"
 
 namespace otter {
 
@@ -31,40 +49,169 @@ const char* reward_term_name(int term) {
 namespace {
 // Draw indices within an episode's init stream.
 enum InitDraw : std::uint64_t { kX0 = 0, kY0, kPsi0, kU0, kVc, kBeta };
-// Normals per measurement (x, y, psi, u, v, r, V_c, beta_c).
-constexpr std::uint64_t kNoisePerStep = 8;
+// Sensor noise: 4 draws per observation, each giving two normals (x, y), (psi, u), (v, r),
+// (V_c, beta_c); draw counter = kDrawsPerObs * n + k for the observation at step n.
+constexpr std::uint64_t kDrawsPerObs = 4;
+constexpr int kMaxObs = 10;
+
+// Lane flags of the task pass.
+constexpr std::int32_t kFlagNear = 1;   // success decision within float rounding of a threshold
+constexpr std::int32_t kFlagEnded = 2;  // the episode ended in this step
+
+constexpr std::int32_t kOutRunning = static_cast<std::int32_t>(Outcome::running);
+constexpr std::int32_t kOutDocked = static_cast<std::int32_t>(Outcome::docked);
+constexpr std::int32_t kOutOob = static_cast<std::int32_t>(Outcome::out_of_bounds);
+constexpr std::int32_t kOutLimit = static_cast<std::int32_t>(Outcome::step_limit);
+constexpr std::int32_t kOutDiverged = static_cast<std::int32_t>(Outcome::diverged);
+
+// Measured and scaled observations of one block, SoA rows out[j * kBlock + l].
+struct ObsArgs {
+  const float *x, *y, *psi, *u, *v, *r, *Vc, *beta;
+  const std::int32_t* steps;
+  const std::uint64_t* key;
+  const float* step_obs;  // 2 n / n_max - 1 by n
+  const float* sigma;     // 8 sensor sigmas
+};
+
+template <bool Noise, bool Current>
+void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, float* __restrict out) {
+  const float* __restrict px = a.x;
+  const float* __restrict py = a.y;
+  const float* __restrict ppsi = a.psi;
+  const float* __restrict pu = a.u;
+  const float* __restrict pv = a.v;
+  const float* __restrict pr = a.r;
+  const float* __restrict pVc = a.Vc;
+  const float* __restrict pbeta = a.beta;
+  const std::int32_t* __restrict psteps = a.steps;
+  const std::uint64_t* __restrict pkey = a.key;
+  const float* __restrict step_obs = a.step_obs;
+  const float s_pos = a.sigma[0], s_psi = a.sigma[2], s_u = a.sigma[3], s_v = a.sigma[4], s_r = a.sigma[5],
+              s_Vc = a.sigma[6], s_beta = a.sigma[7];
+#pragma omp simd
+  for (int l = 0; l < kBlock; ++l) {
+    float x = px[l], y = py[l], psi = ppsi[l], u = pu[l], v = pv[l], r = pr[l];
+    float Vc = pVc[l], beta = pbeta[l];
+    const std::int32_t n = psteps[l];
+    if (Noise) {
+      // §4 white Gaussian noise keyed by (seed, env, episode, step n).
+      const rng::Stream st{pkey[l]};
+      const std::uint64_t c = kDrawsPerObs * static_cast<std::uint64_t>(static_cast<std::uint32_t>(n));
+      float z0, z1, z2, z3, z4, z5;
+      st.normal2f(c + 0, z0, z1);
+      st.normal2f(c + 1, z2, z3);
+      st.normal2f(c + 2, z4, z5);
+      x += s_pos * z0;
+      y += s_pos * z1;
+      psi += s_psi * z2;
+      u += s_u * z3;
+      v += s_v * z4;
+      r += s_r * z5;
+      if (Current) {
+        float z6, z7;
+        st.normal2f(c + 3, z6, z7);
+        Vc += s_Vc * z6;
+        beta += s_beta * z7;
+      }
+    }
+    const task::ErrorsF e = task::errors_f(t, x, y, psi);
+    out[0 * kBlock + l] = e.x_t * t.inv_pos;
+    out[1 * kBlock + l] = e.y_t * t.inv_pos;
+    out[2 * kBlock + l] = e.e_psi * t.inv_pi;
+    out[3 * kBlock + l] = u * t.inv_u;
+    out[4 * kBlock + l] = v * t.inv_v;
+    out[5 * kBlock + l] = r * t.inv_r;
+    out[6 * kBlock + l] = e.e_d * t.inv_e_d;
+    out[7 * kBlock + l] = step_obs[n < t.max_steps ? n : t.max_steps];
+    if (Current) {
+      out[8 * kBlock + l] = Vc * t.inv_Vc;
+      out[9 * kBlock + l] = (beta - t.beta_center) * t.inv_beta;
+    }
+  }
+}
+
+// SoA block rows -> row-major rows base.. of dst (obs_dim D), for the lanes in `mask`.
+template <int D>
+void store_rows(const float* __restrict soa, float* __restrict dst, std::uint32_t mask) {
+  if (mask == (1u << kBlock) - 1) {
+    for (int l = 0; l < kBlock; ++l)
+      for (int j = 0; j < D; ++j) dst[l * D + j] = soa[j * kBlock + l];
+  } else {
+    for (int l = 0; l < kBlock; ++l)
+      if (mask >> l & 1u)
+        for (int j = 0; j < D; ++j) dst[l * D + j] = soa[j * kBlock + l];
+  }
+}
 }  // namespace
+
+struct DockingEnv::Scratch {
+  alignas(64) float obs[kMaxObs * kBlock];
+  alignas(64) float act[2 * kBlock];
+  alignas(64) std::int32_t bad[kBlock];
+  alignas(64) std::int32_t out[kBlock];
+  alignas(64) std::int32_t flag[kBlock];
+  alignas(64) double ret0[kBlock];  // returns before this step
+  std::int64_t nonfinite = 0, clipped = 0, diverged = 0;
+  std::vector<int>* ended = nullptr;
+};
 
 DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, int threads)
     : cfg_(cfg), model_(make_model()) {
   validate(cfg_);
   if (num_envs < 1) throw std::invalid_argument("DockingEnv: num_envs must be >= 1");
   tc_ = task::TaskConstants::from(cfg_);
+  tf_ = task::TaskConstantsF::from(tc_);
   kc_ = make_kernel_constants<float>(model_);
   opts_.h = cfg_.sim.h;
   opts_.substeps = cfg_.sim.substeps;
   opts_.propeller = cfg_.sim.propeller;
   eq_ = hydrostatic_equilibrium(model_);
   n_ = num_envs;
+  padded_ = padded_size(n_);
   obs_dim_ = tc_.obs_dim();
   set_threads(threads);
 
-  state_.resize(n_);
-  obs_.assign(static_cast<std::size_t>(n_) * obs_dim_, 0.f);
-  final_obs_.assign(static_cast<std::size_t>(n_) * obs_dim_, 0.f);
-  reward_.assign(n_, 0.f);
-  for (auto& t : terms_) t.assign(n_, 0.f);
-  terminated_.assign(n_, 0);
-  truncated_.assign(n_, 0);
-  outcome_.assign(n_, 0);
-  steps_.assign(n_, 0);
-  episode_.assign(n_, 0);
-  ret_.assign(n_, 0.0);
-  e_d_prev_.assign(n_, 0.0);
-  for (int j = 0; j < 2; ++j) {
-    a_cur_[j].assign(n_, 0.f);
-    a_prev_[j].assign(n_, 0.f);
+  const SensorConfig& s = cfg_.sensors;
+  noise_ = s.enabled;
+  sigma_[0] = static_cast<float>(s.sigma_pos);
+  sigma_[1] = static_cast<float>(s.sigma_pos);
+  sigma_[2] = static_cast<float>(task::deg2rad(s.sigma_psi_deg));
+  sigma_[3] = static_cast<float>(s.sigma_u);
+  sigma_[4] = static_cast<float>(s.sigma_v);
+  sigma_[5] = static_cast<float>(task::deg2rad(s.sigma_r_deg_s));
+  sigma_[6] = static_cast<float>(s.sigma_current_speed);
+  sigma_[7] = static_cast<float>(task::deg2rad(s.sigma_current_dir_deg));
+
+  // r_n = C_n (n / n_max)^beta and the observed 2 n / n_max - 1, tabulated in double as the
+  // reference computes them (n = 0 .. n_max).
+  const int ms = tc_.max_steps;
+  rn_table_.assign(ms + 1, 0.f);
+  step_obs_table_.assign(ms + 1, 0.f);
+  for (int k = 0; k <= ms; ++k) {
+    rn_table_[k] = static_cast<float>(tc_.C_n * std::pow(static_cast<double>(k) / ms, tc_.beta));
+    step_obs_table_[k] = static_cast<float>(2.0 * k / ms - 1.0);
   }
+
+  const std::size_t P = static_cast<std::size_t>(padded_);
+  state_.resize(n_);
+  obs_.assign(P * obs_dim_, 0.f);
+  final_obs_.assign(P * obs_dim_, 0.f);
+  reward_.assign(P, 0.f);
+  for (auto& t : terms_) t.assign(P, 0.f);
+  terminated_.assign(P, 0);
+  truncated_.assign(P, 0);
+  outcome_.assign(P, 0);
+  steps_.assign(P, 0);
+  episode_.assign(n_, 0);
+  ret_.assign(P, 0.0);
+  e_d_prev_.assign(P, 0.f);
+  for (int j = 0; j < 2; ++j) {
+    a_cur_[j].assign(P, 0.f);
+    a_prev_[j].assign(P, 0.f);
+  }
+  noise_key_.assign(P, 0);
+  Vc_.assign(P, 0.f);
+  beta_.assign(P, 0.f);
   init_.assign(n_, EpisodeInit{});
   has_fixed_init_.assign(n_, 0);
   fixed_init_.assign(n_, EpisodeInit{});
@@ -77,6 +224,7 @@ DockingEnv::~DockingEnv() = default;
 
 void DockingEnv::set_threads(int threads) {
   threads_ = threads > 0 ? threads : omp_get_max_threads();
+  if (static_cast<int>(ended_by_thread_.size()) < threads_) ended_by_thread_.resize(threads_);
 }
 
 double DockingEnv::action_to_n(double a) const { return a >= 0 ? a * model_.n_max : -a * model_.n_min; }
@@ -107,9 +255,11 @@ void DockingEnv::reset(std::uint64_t seed) {
   std::fill(outcome_.begin(), outcome_.end(), 0);
   std::fill(reward_.begin(), reward_.end(), 0.f);
   for (auto& t : terms_) std::fill(t.begin(), t.end(), 0.f);
-  for (int i = 0; i < n_; ++i) {
-    begin_episode(i);
-    observe(i, obs_.data() + static_cast<std::size_t>(i) * obs_dim_);
+  for (int i = 0; i < n_; ++i) begin_episode(i);
+  alignas(64) float soa[kMaxObs * kBlock];
+  for (int b = 0; b < state_.blocks(); ++b) {
+    observe_block(b, soa);
+    write_rows(soa, b, (1u << kBlock) - 1, obs_.data());
   }
 }
 
@@ -157,89 +307,224 @@ void DockingEnv::begin_episode(int i) {
   steps_[i] = 0;
   ret_[i] = 0.0;
   a_prev_[0][i] = a_prev_[1][i] = static_cast<float>(a0);
-  const VesselState f = state_.vessel(i);  // as stored (float)
-  e_d_prev_[i] = task::errors(tc_, f.eta[0], f.eta[1], f.eta[5]).e_d;
+  Vc_[i] = static_cast<float>(in.V_c);
+  beta_[i] = static_cast<float>(in.beta_c);
+  noise_key_[i] = rng::Stream::make(seed_, static_cast<std::uint64_t>(i), episode_[i], rng::kSensor).key;
+  // e_d as the task pass computes it, from the state as stored (float).
+  e_d_prev_[i] = task::errors_f(tf_, state_.eta[0][i], state_.eta[1][i], state_.eta[5][i]).e_d;
 }
 
-void DockingEnv::observe(int i, float* row) const {
-  double x = state_.eta[0][i], y = state_.eta[1][i], psi = state_.eta[5][i];
-  double u = state_.nu[0][i], v = state_.nu[1][i], r = state_.nu[5][i];
-  double Vc = init_[i].V_c, beta = init_[i].beta_c;
-  const SensorConfig& s = cfg_.sensors;
-  if (s.enabled) {
-    // §4 white Gaussian noise, keyed by (seed, env, episode, step).
-    const rng::Stream st = rng::Stream::make(seed_, static_cast<std::uint64_t>(i), episode_[i], rng::kSensor);
-    const std::uint64_t b = kNoisePerStep * static_cast<std::uint64_t>(steps_[i]);
-    x += s.sigma_pos * st.normal(b + 0);
-    y += s.sigma_pos * st.normal(b + 1);
-    psi += task::deg2rad(s.sigma_psi_deg) * st.normal(b + 2);
-    u += s.sigma_u * st.normal(b + 3);
-    v += s.sigma_v * st.normal(b + 4);
-    r += task::deg2rad(s.sigma_r_deg_s) * st.normal(b + 5);
-    if (tc_.measured_current) {
-      Vc += s.sigma_current_speed * st.normal(b + 6);
-      beta += task::deg2rad(s.sigma_current_dir_deg) * st.normal(b + 7);
-    }
+void DockingEnv::observe_block(int b, float* out) const {
+  const int base = b * kBlock;
+  ObsArgs a;
+  a.x = state_.eta[0].data() + base;
+  a.y = state_.eta[1].data() + base;
+  a.psi = state_.eta[5].data() + base;
+  a.u = state_.nu[0].data() + base;
+  a.v = state_.nu[1].data() + base;
+  a.r = state_.nu[5].data() + base;
+  a.Vc = Vc_.data() + base;
+  a.beta = beta_.data() + base;
+  a.steps = steps_.data() + base;
+  a.key = noise_key_.data() + base;
+  a.step_obs = step_obs_table_.data();
+  a.sigma = sigma_;
+  if (noise_) {
+    if (tc_.measured_current) observe_lanes<true, true>(tf_, a, out);
+    else observe_lanes<true, false>(tf_, a, out);
+  } else {
+    if (tc_.measured_current) observe_lanes<false, true>(tf_, a, out);
+    else observe_lanes<false, false>(tf_, a, out);
   }
-  task::observation(tc_, x, y, psi, u, v, r, Vc, beta, steps_[i], row);
 }
 
-void DockingEnv::task_step(int i) {
-  const int n = ++steps_[i];
-  const bool diverged = state_.nonfinite[i] != 0;
-  const double x = state_.eta[0][i], y = state_.eta[1][i], psi = state_.eta[5][i], u = state_.nu[0][i];
-  Outcome out = Outcome::running;
-  task::Reward rw{};
-  if (diverged) {
-    out = Outcome::diverged;  // no shaping from a broken state; the failure penalty only
-    rw.terminal = tc_.fail_penalty;
-  } else {
-    const task::Errors e = task::errors(tc_, x, y, psi);
-    const double da = std::abs(a_cur_[0][i] - a_prev_[0][i]) + std::abs(a_cur_[1][i] - a_prev_[1][i]);
-    rw = task::shaping(tc_, e, e_d_prev_[i], u, n, da);
-    if (task::docked(tc_, e, u)) {
-      out = Outcome::docked;
-      rw.terminal = tc_.dock_bonus;
-    } else if (task::out_of_bounds(tc_, x, y)) {
-      out = Outcome::out_of_bounds;
-      rw.terminal = tc_.fail_penalty;
-    } else if (n >= tc_.max_steps) {
-      out = Outcome::step_limit;
-      rw.terminal = tc_.fail_penalty;
-    }
-    e_d_prev_[i] = e.e_d;
-  }
-  const double total = rw.total();
-  terms_[kRed][i] = static_cast<float>(rw.ed);
-  terms_[kRedDot][i] = static_cast<float>(rw.ed_dot);
-  terms_[kRepsi][i] = static_cast<float>(rw.epsi);
-  terms_[kRu][i] = static_cast<float>(rw.u);
-  terms_[kRn][i] = static_cast<float>(rw.n);
-  terms_[kRadot][i] = static_cast<float>(rw.adot);
-  terms_[kTerminal][i] = static_cast<float>(rw.terminal);
-  reward_[i] = static_cast<float>(total);
-  ret_[i] += total;
-  a_prev_[0][i] = a_cur_[0][i];
-  a_prev_[1][i] = a_cur_[1][i];
+void DockingEnv::write_rows(const float* soa, int b, std::uint32_t lanes, float* dst) const {
+  float* rows = dst + static_cast<std::size_t>(b) * kBlock * obs_dim_;
+  if (obs_dim_ == 10) store_rows<10>(soa, rows, lanes);
+  else store_rows<8>(soa, rows, lanes);
+}
 
-  outcome_[i] = static_cast<std::uint8_t>(out);
-  terminated_[i] = out == Outcome::docked || out == Outcome::out_of_bounds || out == Outcome::diverged;
-  truncated_[i] = out == Outcome::step_limit;
-  float* row = obs_.data() + static_cast<std::size_t>(i) * obs_dim_;
-  if (out == Outcome::running) {
-    observe(i, row);
-    return;
+void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch& s) {
+  const float n_max = kc_.n_max, n_min = kc_.n_min;
+  const task::TaskConstantsF t = tf_;
+  const float* __restrict rn_table = rn_table_.data();
+  for (int b = b0; b < b1; ++b) {
+    const int base = b * kBlock;
+    const int valid = std::min(kBlock, n_ - base);
+
+    // 1. Actions (§6): non-finite -> 0, out of range -> clipped, both counted.
+    const float* src = actions + 2 * static_cast<std::size_t>(base);
+    if (valid < kBlock) {
+      std::fill(s.act, s.act + 2 * kBlock, 0.f);
+      std::copy(src, src + 2 * valid, s.act);
+      src = s.act;
+    }
+    {
+      const float* __restrict in = src;
+      float* __restrict ac0 = a_cur_[0].data() + base;
+      float* __restrict ac1 = a_cur_[1].data() + base;
+      float* __restrict nc0 = state_.n_cmd[0].data() + base;
+      float* __restrict nc1 = state_.n_cmd[1].data() + base;
+      std::int32_t nf = 0, cl = 0;
+#pragma omp simd reduction(+ : nf, cl)
+      for (int l = 0; l < kBlock; ++l) {
+        float a0 = in[2 * l], a1 = in[2 * l + 1];
+        const float m0 = std::abs(a0), m1 = std::abs(a1);
+        const bool f0 = simd::le(m0, 3.40282347e38f), f1 = simd::le(m1, 3.40282347e38f);  // finite
+        const bool c0 = f0 & simd::gt(m0, 1.f), c1 = f1 & simd::gt(m1, 1.f);
+        nf += static_cast<std::int32_t>(!f0) + static_cast<std::int32_t>(!f1);
+        cl += static_cast<std::int32_t>(c0) + static_cast<std::int32_t>(c1);
+        const float s0 = simd::gt(a0, 0.f) ? 1.f : -1.f, s1 = simd::gt(a1, 0.f) ? 1.f : -1.f;
+        a0 = c0 ? s0 : a0;
+        a1 = c1 ? s1 : a1;
+        a0 = f0 ? a0 : 0.f;
+        a1 = f1 ? a1 : 0.f;
+        ac0[l] = a0;
+        ac1[l] = a1;
+        nc0[l] = simd::ge(a0, 0.f) ? a0 * n_max : -a0 * n_min;
+        nc1[l] = simd::ge(a1, 0.f) ? a1 * n_max : -a1 * n_min;
+      }
+      s.nonfinite += nf;
+      s.clipped += cl;
+    }
+
+    // 2. Physics.
+    step_blocks(kc_, state_, opts_, b, b + 1);
+
+    // 3. Task on the true state: errors, reward terms, provisional outcome, flags.
+    for (int l = 0; l < kBlock; ++l) s.bad[l] = state_.nonfinite[base + l];
+    std::copy_n(ret_.data() + base, kBlock, s.ret0);
+    std::int32_t any = 0;
+    {
+      const float* __restrict px = state_.eta[0].data() + base;
+      const float* __restrict py = state_.eta[1].data() + base;
+      const float* __restrict ppsi = state_.eta[5].data() + base;
+      const float* __restrict pu = state_.nu[0].data() + base;
+      const std::int32_t* __restrict pbad = s.bad;
+      const float* __restrict ac0 = a_cur_[0].data() + base;
+      const float* __restrict ac1 = a_cur_[1].data() + base;
+      float* __restrict ap0 = a_prev_[0].data() + base;
+      float* __restrict ap1 = a_prev_[1].data() + base;
+      float* __restrict edp = e_d_prev_.data() + base;
+      std::int32_t* __restrict psteps = steps_.data() + base;
+      double* __restrict pret = ret_.data() + base;
+      float* __restrict t_ed = terms_[kRed].data() + base;
+      float* __restrict t_edd = terms_[kRedDot].data() + base;
+      float* __restrict t_epsi = terms_[kRepsi].data() + base;
+      float* __restrict t_u = terms_[kRu].data() + base;
+      float* __restrict t_n = terms_[kRn].data() + base;
+      float* __restrict t_adot = terms_[kRadot].data() + base;
+      float* __restrict t_term = terms_[kTerminal].data() + base;
+      float* __restrict prew = reward_.data() + base;
+      std::int32_t* __restrict pout = s.out;
+      std::int32_t* __restrict pflag = s.flag;
+      const int max_steps = t.max_steps;
+#pragma omp simd reduction(| : any)
+      for (int l = 0; l < kBlock; ++l) {
+        const float x = px[l], y = py[l], psi = ppsi[l], u = pu[l];
+        const bool div = pbad[l] != 0;
+        const std::int32_t n = psteps[l] + 1;
+        const task::ErrorsF e = task::errors_f(t, x, y, psi);
+        const float x_t = e.x_t, e_d2 = e.e_d2, e_d = e.e_d, e_psi = e.e_psi;
+        const float da = std::abs(ac0[l] - ap0[l]) + std::abs(ac1[l] - ap1[l]);
+        const task::RewardF rw = task::shaping_f(t, e_d2, e_d, e_psi, edp[l], u, da);
+        const float r_n = rn_table[n < max_steps ? n : max_steps];
+        const bool dock = task::docked_f(t, e_d, x_t, e_psi, u);
+        const bool inb = task::in_bounds_f(t, x, y);
+        // Priority diverged > docked > out of bounds > step limit, as unconditional selects (a nested
+        // ?: lets GCC sink the float comparisons into branches, which it then cannot vectorise).
+        std::int32_t out = n >= max_steps ? kOutLimit : kOutRunning;
+        out = inb ? out : kOutOob;
+        out = dock ? kOutDocked : out;
+        out = div ? kOutDiverged : out;
+        const std::int32_t near = div ? 0 : task::near_boundary(t, e_d, x_t, e_psi, x, y, psi);
+        const float terminal = out == kOutRunning ? 0.f : (out == kOutDocked ? t.dock_bonus : t.fail_penalty);
+        // A diverged vessel gets no shaping from its broken state, the failure penalty only.
+        const float ed = div ? 0.f : rw.ed, edd = div ? 0.f : rw.ed_dot, epsi = div ? 0.f : rw.epsi;
+        const float ru = div ? 0.f : rw.u, rn = div ? 0.f : r_n, radot = div ? 0.f : rw.adot;
+        const float total = ed + edd + epsi + ru - rn - radot + terminal;
+        t_ed[l] = ed;
+        t_edd[l] = edd;
+        t_epsi[l] = epsi;
+        t_u[l] = ru;
+        t_n[l] = rn;
+        t_adot[l] = radot;
+        t_term[l] = terminal;
+        prew[l] = total;
+        // Near-boundary lanes may get another outcome (terminal, total, return) in the scalar pass.
+        pret[l] += static_cast<double>(total);  // near-boundary lanes: redone from s.ret0 if needed
+        edp[l] = div ? edp[l] : e_d;
+        ap0[l] = ac0[l];
+        ap1[l] = ac1[l];
+        psteps[l] = l < valid ? n : 0;  // padded lanes never end; keep their count at 0
+        pout[l] = out;
+        const std::int32_t flag = near * kFlagNear | (out != kOutRunning ? kFlagEnded : 0);
+        pflag[l] = l < valid ? flag : 0;
+        any |= pflag[l];
+      }
+    }
+    for (int l = 0; l < valid; ++l) s.diverged += s.bad[l];
+
+    // 4-6. Rare paths; the common case is one vectorised observation pass.
+    if (any) {
+      finish_block_scalar(b, s);
+    } else {
+      observe_block(b, s.obs);
+      write_rows(s.obs, b, (1u << kBlock) - 1, obs_.data());
+    }
+    for (int l = 0; l < kBlock; ++l) {
+      const std::int32_t o = s.out[l];
+      outcome_[base + l] = static_cast<std::uint8_t>(o);
+      terminated_[base + l] = o == kOutDocked || o == kOutOob || o == kOutDiverged;
+      truncated_[base + l] = o == kOutLimit;
+    }
   }
-  float* frow = final_obs_.data() + static_cast<std::size_t>(i) * obs_dim_;
-  if (diverged) {
-    std::copy(row, row + obs_dim_, frow);  // the last finite observation
-  } else {
-    observe(i, frow);
+}
+
+void DockingEnv::finish_block_scalar(int b, Scratch& s) {
+  const int base = b * kBlock;
+  const std::size_t D = static_cast<std::size_t>(obs_dim_);
+  std::uint32_t ended = 0;
+  for (int l = 0; l < kBlock; ++l) {
+    const int i = base + l;
+    if (s.flag[l] & kFlagNear) {
+      // §8 decided exactly as the double reference does, from the float state.
+      const double x = state_.eta[0][i], y = state_.eta[1][i], psi = state_.eta[5][i], u = state_.nu[0][i];
+      const task::Errors e = task::errors(tc_, x, y, psi);
+      std::int32_t o = kOutRunning;
+      if (task::docked(tc_, e, u)) o = kOutDocked;
+      else if (task::out_of_bounds(tc_, x, y)) o = kOutOob;
+      else if (steps_[i] >= tc_.max_steps) o = kOutLimit;
+      const float terminal = o == kOutRunning ? 0.f : (o == kOutDocked ? tf_.dock_bonus : tf_.fail_penalty);
+      const float total = terms_[kRed][i] + terms_[kRedDot][i] + terms_[kRepsi][i] + terms_[kRu][i] -
+                          terms_[kRn][i] - terms_[kRadot][i] + terminal;
+      terms_[kTerminal][i] = terminal;
+      reward_[i] = total;
+      ret_[i] = s.ret0[l] + static_cast<double>(total);
+      s.out[l] = o;
+      s.flag[l] = o != kOutRunning ? kFlagEnded : 0;
+    }
+    if (s.flag[l] & kFlagEnded) {
+      ended |= 1u << l;
+      // A diverged env's final observation is its last finite one, still in obs row i.
+      if (s.out[l] == kOutDiverged) std::copy_n(obs_.data() + i * D, D, final_obs_.data() + i * D);
+    }
   }
-  ended_[i] = EpisodeStats{i, episode_[i], ret_[i], n, out};
-  ++episode_[i];
-  begin_episode(i);
-  observe(i, row);
+  observe_block(b, s.obs);
+  write_rows(s.obs, b, (1u << kBlock) - 1, obs_.data());
+  if (!ended) return;
+  for (int l = 0; l < kBlock; ++l) {
+    if (!(ended >> l & 1u)) continue;
+    const int i = base + l;
+    if (s.out[l] != kOutDiverged) std::copy_n(obs_.data() + i * D, D, final_obs_.data() + i * D);
+    ended_[i] = EpisodeStats{i, episode_[i], ret_[i], steps_[i], static_cast<Outcome>(s.out[l])};
+    s.ended->push_back(i);
+    ++episode_[i];
+    begin_episode(i);
+  }
+  // First observations of the new episodes, from the same lane code.
+  observe_block(b, s.obs);
+  write_rows(s.obs, b, ended, obs_.data());
 }
 
 void DockingEnv::step(const float* actions, std::size_t count) {
@@ -250,43 +535,37 @@ void DockingEnv::step(const float* actions, std::size_t count) {
   if (actions == nullptr) throw std::invalid_argument("DockingEnv::step: null action buffer");
   const int nb = state_.blocks();
   std::int64_t nonfinite = 0, clipped = 0, diverged = 0;
-  const float n_max = kc_.n_max, n_min = kc_.n_min;
+  if (static_cast<int>(ended_by_thread_.size()) < threads_) ended_by_thread_.resize(threads_);
+  for (auto& v : ended_by_thread_) v.clear();
 
-#pragma omp parallel num_threads(threads_) reduction(+ : nonfinite, clipped, diverged)
-  {
-    // One pass over a contiguous range of whole blocks per thread: actions -> physics -> task.
-    const int t = omp_get_thread_num(), nt = omp_get_num_threads();
+  // Small batches do not pay for a parallel region: at least kMinBlocksPerThread blocks a thread.
+  // (Which thread steps a block never changes its results.)
+  constexpr int kMinBlocksPerThread = 8;
+  const int use = std::max(1, std::min(threads_, nb / kMinBlocksPerThread));
+  auto run = [this, nb, actions](int t, int nt, std::int64_t& nf, std::int64_t& cl, std::int64_t& dv) {
+    // A contiguous range of whole blocks per thread; each env's arithmetic is independent of it.
     const int b0 = static_cast<int>(static_cast<long long>(nb) * t / nt);
     const int b1 = static_cast<int>(static_cast<long long>(nb) * (t + 1) / nt);
-    const int i0 = b0 * kBlock, i1 = std::min(b1 * kBlock, n_);
-    for (int i = i0; i < i1; ++i) {
-      for (int j = 0; j < 2; ++j) {
-        float a = actions[2 * static_cast<std::size_t>(i) + j];
-        // §6: non-finite -> 0, out of range -> clipped; both counted.
-        if (!std::isfinite(a)) {
-          a = 0.f;
-          ++nonfinite;
-        } else if (a > 1.f || a < -1.f) {
-          a = a > 1.f ? 1.f : -1.f;
-          ++clipped;
-        }
-        a_cur_[j][i] = a;
-        state_.n_cmd[j][i] = a >= 0.f ? a * n_max : -a * n_min;
-      }
-    }
-    step_blocks(kc_, state_, opts_, b0, b1);
-    for (int i = i0; i < i1; ++i) {
-      diverged += state_.nonfinite[i];
-      task_step(i);
-    }
+    Scratch s;
+    s.ended = &ended_by_thread_[t];
+    step_blocks_range(b0, b1, actions, s);
+    nf += s.nonfinite;
+    cl += s.clipped;
+    dv += s.diverged;
+  };
+  if (use == 1) {
+    run(0, 1, nonfinite, clipped, diverged);
+  } else {
+#pragma omp parallel num_threads(use) reduction(+ : nonfinite, clipped, diverged)
+    run(omp_get_thread_num(), omp_get_num_threads(), nonfinite, clipped, diverged);
   }
   counters_.nonfinite_actions += nonfinite;
   counters_.clipped_actions += clipped;
   counters_.diverged += diverged;
+  // Threads own increasing env ranges, so concatenating their lists keeps env order.
   finished_.clear();
-  for (int i = 0; i < n_; ++i) {
-    if (outcome_[i] != 0) finished_.push_back(ended_[i]);
-  }
+  for (const auto& v : ended_by_thread_)
+    for (int i : v) finished_.push_back(ended_[i]);
 }
 
 }  // namespace otter

@@ -63,8 +63,12 @@ inline T thrust(const KernelConstants<T>& k, T n_s) {
 }
 
 // One step of h for kBlock vessels starting at `base`. Every lane runs the same instructions.
-template <class T>
-void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, bool instant) {
+// The propeller model and (when CF > 0) the number of cross-flow strips are template parameters:
+// GCC vectorises the lane loop only when it has no runtime inner loop and no select on a runtime
+// bool; the non-finite flag goes through a T array because a uint8_t store in the lane loop would
+// limit the vectors to 16 bytes.
+template <class T, bool instant, int CF>
+void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h) {
   T* __restrict px = st.eta[0].data() + base;
   T* __restrict py = st.eta[1].data() + base;
   T* __restrict pz = st.eta[2].data() + base;
@@ -86,7 +90,8 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, b
   std::uint8_t* __restrict bad = st.nonfinite.data() + base;
 
   const T m_tot = k.m_tot, rg0 = k.rg[0], rg1 = k.rg[1], rg2 = k.rg[2];
-  const int cf_n = k.cf_n;
+  const int cf_n = CF > 0 ? CF : k.cf_n;
+  alignas(64) T ok[kBlock];
 
 #pragma omp simd
   for (int l = 0; l < kBlock; ++l) {
@@ -141,12 +146,18 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, b
 
     // §4.7 cross-flow drag, strip theory over cf_n points.
     T Ycf = T(0), Ncf = T(0);
-    for (int i = 0; i < cf_n; ++i) {
+    auto strip = [&](int i) {
       const T xi = k.cf_x[i];
       const T vi = vr + xi * r;
       const T U = k.cf_const * (vi * std::abs(vi));
       Ycf -= U;
       Ncf -= xi * U;
+    };
+    if constexpr (CF > 0) {
+#pragma GCC unroll 64
+      for (int i = 0; i < CF; ++i) strip(i);  // fully unrolled: no inner loop in the lane loop
+    } else {
+      for (int i = 0; i < cf_n; ++i) strip(i);
     }
 
     // §4.8 restoring, sparse G; §4.4 payload force g_0 = [f_p ; rp x f_p].
@@ -204,11 +215,14 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, b
     const T mag = std::abs(xn) + std::abs(yn) + std::abs(zn) + std::abs(phin) + std::abs(thetan) +
                   std::abs(psin) + std::abs(un) + std::abs(vn) + std::abs(wn) + std::abs(pn) +
                   std::abs(qn) + std::abs(rn) + std::abs(n1n) + std::abs(n2n);
-    bad[l] = static_cast<std::uint8_t>(bad[l] | !(mag < T(1e30)));
+    ok[l] = mag < T(1e30) ? T(1) : T(0);
   }
+  for (int l = 0; l < kBlock; ++l) bad[l] = static_cast<std::uint8_t>(bad[l] | (ok[l] == T(0)));
 }
 
 }  // namespace
+
+constexpr int kDefaultStrips = 21;  // OtterParams::cf_strips; other counts take the generic path
 
 template <class T>
 void step_blocks(const KernelConstants<T>& k, BatchState<T>& st, const StepOptions& opts, int b0, int b1) {
@@ -217,7 +231,16 @@ void step_blocks(const KernelConstants<T>& k, BatchState<T>& st, const StepOptio
   const bool instant = opts.propeller == PropellerModel::instant;
   for (int b = b0; b < b1; ++b) {
     std::fill_n(st.nonfinite.data() + b * kBlock, kBlock, std::uint8_t(0));
-    for (int s = 0; s < sub; ++s) step_block(k, st, b * kBlock, h, instant);
+    const int base = b * kBlock;
+    for (int s = 0; s < sub; ++s) {
+      if (k.cf_n == kDefaultStrips) {
+        if (instant) step_block<T, true, kDefaultStrips>(k, st, base, h);
+        else step_block<T, false, kDefaultStrips>(k, st, base, h);
+      } else {
+        if (instant) step_block<T, true, 0>(k, st, base, h);
+        else step_block<T, false, 0>(k, st, base, h);
+      }
+    }
   }
 }
 

@@ -8,6 +8,15 @@
 //
 // Randomness is counter-based, keyed by (seed, env, episode, purpose, step), so env k's trajectory
 // is the same for any thread count and any batch size.
+//
+// Precision: the state is float (dynamics kernel in float); reward terms, measurements and
+// observations are computed in float by branch-free vectorised lane code (docking_task.hpp lane
+// forms, simd_math.hpp), r_n and the step observation from tables made in double. Success and
+// out-of-bounds decisions are exactly those of the double reference functions (task::docked,
+// task::out_of_bounds on the float state): float thresholds that decide identically where the
+// quantity is a raw state component, and a fall-back to the double functions for the rare vessels
+// whose e_d, x~ or e_psi lies within float rounding of its threshold. Sensor noise: Box–Muller in
+// float on counter-based 64-bit draws (rng::Stream::normal2f), two normals per draw.
 #pragma once
 
 #include <array>
@@ -40,7 +49,8 @@ struct EpisodeInit {
 
 class DockingEnv final : public VecEnv {
  public:
-  // threads: OpenMP threads for step() (0 = all cores).
+  // threads: OpenMP threads for step() (0 = all cores); a batch uses at most one thread per 128
+  // envs (8 blocks), so small batches skip the parallel region. Results never depend on it.
   DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed = 0, int threads = 0);
   ~DockingEnv() override;
 
@@ -89,34 +99,49 @@ class DockingEnv final : public VecEnv {
   double action_to_n(double a) const;
 
  private:
-  void begin_episode(int env);               // draw/apply the initial state of env's next episode
-  void observe(int env, float* row) const;   // measure (sensor noise) and write one observation row
-  void task_step(int env);                   // reward, termination, bookkeeping, autoreset
+  struct Scratch;                          // per-thread block scratch (docking_env.cpp)
+  void begin_episode(int env);             // draw/apply the initial state of env's next episode
+  // Measure (sensor noise) and scale the observation of the kBlock envs of block `b`, as rows
+  // obs_dim x kBlock (structure of arrays) in `out`.
+  void observe_block(int b, float* out) const;
+  // One step of blocks [b0, b1): actions -> physics -> task -> rare scalar pass -> observations.
+  void step_blocks_range(int b0, int b1, const float* actions, Scratch& s);
+  void finish_block_scalar(int b, Scratch& s);  // near-boundary outcomes, episode ends, autoreset
+  void write_rows(const float* soa, int b, std::uint32_t lanes, float* dst) const;
 
   TaskConfig cfg_;
   task::TaskConstants tc_;
+  task::TaskConstantsF tf_;
   OtterModel model_;
   KernelConstants<float> kc_;
   StepOptions opts_;
   Equilibrium eq_{};
-  int n_ = 0, obs_dim_ = 0, threads_ = 1;
+  int n_ = 0, padded_ = 0, obs_dim_ = 0, threads_ = 1;
   std::uint64_t seed_ = 0;
+  bool noise_ = true;
+  float sigma_[8] = {};                      // x, y, psi, u, v, r, V_c, beta_c (SI, radians)
 
   BatchState<float> state_;
+  // Per-env arrays are padded to whole blocks (padded_ entries) so that every kernel runs whole
+  // blocks; padded lanes are stepped like the others and never reported.
   AlignedVector<float> obs_, final_obs_, reward_;
   std::array<AlignedVector<float>, kNumRewardTerms> terms_;
   AlignedVector<std::uint8_t> terminated_, truncated_, outcome_;
   std::vector<EpisodeStats> finished_;
   // Per-env episode bookkeeping.
-  std::vector<int> steps_;
+  AlignedVector<std::int32_t> steps_;
   std::vector<std::int64_t> episode_;
-  std::vector<double> ret_;
-  std::vector<double> e_d_prev_;
+  AlignedVector<double> ret_;
+  AlignedVector<float> e_d_prev_;
   AlignedVector<float> a_cur_[2], a_prev_[2];   // sanitised normalised actions
+  AlignedVector<std::uint64_t> noise_key_;      // sensor-noise stream key of the current episode
+  AlignedVector<float> Vc_, beta_;              // the episode's current (observed with noise)
+  AlignedVector<float> rn_table_, step_obs_table_;  // r_n and 2 n / n_max - 1 for n = 0..n_max
   std::vector<EpisodeInit> init_;
   std::vector<std::uint8_t> has_fixed_init_;
   std::vector<EpisodeInit> fixed_init_;
   std::vector<EpisodeStats> ended_;             // per env, valid where outcome_ != running
+  std::vector<std::vector<int>> ended_by_thread_;  // envs that ended in the last step, per thread
   InputCounters counters_;
 };
 

@@ -1,11 +1,21 @@
 // The docking task of docs/docking-task.md as pure functions of one vessel's (true or measured)
 // state: errors, reward terms (§7), success and failure (§8), observation scaling (§5). No RNG,
-// no episodes, no physics; the batched env calls these in its loops, and tests call them directly.
+// no episodes, no physics.
+//
+// Two forms. The double functions (errors, docked, out_of_bounds, shaping, observation) are the
+// reference, written straight from the spec; tests call them directly, and the batched env uses
+// errors/docked/out_of_bounds to decide success exactly whenever float rounding could matter.
+// The float lane forms at the end (TaskConstantsF, ssa_f, shaping_f, ...) are what the batched env
+// runs per vessel inside `#pragma omp simd` loops: branch-free, with the vectorisable math of
+// simd_math.hpp.
 #pragma once
 
 #include <cmath>
+#include <cstdint>
+#include <limits>
 
 #include "otter/config.hpp"
+#include "otter/simd_math.hpp"
 
 namespace otter::task {
 
@@ -141,6 +151,170 @@ inline void observation(const TaskConstants& t, double x_m, double y_m, double p
     out[8] = static_cast<F>(Vc_m * t.inv_Vc);
     out[9] = static_cast<F>((beta_m - t.beta_center) * t.inv_beta);
   }
+}
+
+// ---- Float lane forms (batched env) --------------------------------------------------------
+
+// ssa in float without fmod: a minus the nearest multiple of 2 pi (two-part constant), so the result
+// is in [-pi, pi] up to rounding for |a| < 1e5. Returns `a` itself, bit for bit, when |a| <= pi, so
+// an angle that needs no wrapping is never perturbed (comparisons against 45 deg stay exact).
+inline float ssa_f(float a) {
+  const float k = (a * 0.159154943091895335769f + 12582912.0f) - 12582912.0f;
+  const float r = (a - k * 6.28125f) - k * 1.9353071795864769253e-3f;
+  const float abs_a = simd::lt(a, 0.0f) ? -a : a;
+  return simd::le(abs_a, 3.14159265358979323846f) ? a : r;
+}
+
+// Smallest float f with double(f) >= b, and largest float f with double(f) <= b: for a float v,
+// (double(v) >= b) == (v >= float_at_least(b)) and (double(v) <= b) == (v <= float_at_most(b)).
+inline float float_at_least(double b) {
+  float f = static_cast<float>(b);
+  if (static_cast<double>(f) < b) f = std::nextafter(f, std::numeric_limits<float>::infinity());
+  return f;
+}
+inline float float_at_most(double b) {
+  float f = static_cast<float>(b);
+  if (static_cast<double>(f) > b) f = std::nextafter(f, -std::numeric_limits<float>::infinity());
+  return f;
+}
+
+// The task constants in float, prepared for the lane forms (products and reciprocals folded).
+struct TaskConstantsF {
+  int max_steps;
+  float inv_h;
+  float x_d, y_d, psi_d;
+  // Operating area as float thresholds that decide exactly like the double comparisons.
+  float x_lo, x_hi, y_lo, y_hi;
+  // Reward.
+  float C_ed, C_edd, C_epsi, C_u_plus_alpha, alpha, C_adot_inv_h, two_K;
+  float inv_2s_ed2, inv_2s_epsi2, inv_2s_u2, u_d_far, u_d_near, e_d_near, half_pi;
+  float dock_bonus, fail_penalty;
+  // Success: u as exact thresholds; e_d, x~ and e_psi in float with a safety margin (near_boundary).
+  float dock_e_d_max, dock_x_min, dock_u_lo, dock_u_hi, dock_e_psi_max;
+  // Observation.
+  float inv_pos, inv_u, inv_v, inv_r, inv_e_d, inv_Vc, beta_center, inv_beta, inv_pi;
+
+  static TaskConstantsF from(const TaskConstants& t) {
+    TaskConstantsF f{};
+    auto F = [](double v) { return static_cast<float>(v); };
+    f.max_steps = t.max_steps;
+    f.inv_h = F(1.0 / t.h);
+    f.x_d = F(t.x_d);
+    f.y_d = F(t.y_d);
+    f.psi_d = F(t.psi_d);
+    f.x_lo = float_at_least(t.x_min);
+    f.x_hi = float_at_most(t.x_max);
+    f.y_lo = float_at_least(t.y_min);
+    f.y_hi = float_at_most(t.y_max);
+    f.C_ed = F(t.C_ed);
+    f.C_edd = F(t.C_edd);
+    f.C_epsi = F(t.C_epsi);
+    f.C_u_plus_alpha = F(t.C_u + t.alpha);
+    f.alpha = F(t.alpha);
+    f.C_adot_inv_h = F(t.C_adot / t.h);
+    f.two_K = F(2.0 * t.K);
+    f.inv_2s_ed2 = F(1.0 / (2.0 * t.s_ed * t.s_ed));
+    f.inv_2s_epsi2 = F(1.0 / (2.0 * t.s_epsi * t.s_epsi));
+    f.inv_2s_u2 = F(1.0 / (2.0 * t.s_u * t.s_u));
+    f.u_d_far = F(t.u_d_far);
+    f.u_d_near = F(t.u_d_near);
+    f.e_d_near = F(t.e_d_near);
+    f.half_pi = F(kPi / 2);
+    f.dock_bonus = F(t.dock_bonus);
+    f.fail_penalty = F(t.fail_penalty);
+    f.dock_e_d_max = F(t.dock_e_d_max);
+    f.dock_x_min = F(t.dock_x_min);
+    f.dock_u_lo = float_at_least(t.dock_u_min);
+    f.dock_u_hi = float_at_most(t.dock_u_max);
+    f.dock_e_psi_max = F(t.dock_e_psi_max);
+    f.inv_pos = F(t.inv_pos);
+    f.inv_u = F(t.inv_u);
+    f.inv_v = F(t.inv_v);
+    f.inv_r = F(t.inv_r);
+    f.inv_e_d = F(t.inv_e_d);
+    f.inv_Vc = F(t.inv_Vc);
+    f.beta_center = F(t.beta_center);
+    f.inv_beta = F(t.inv_beta);
+    f.inv_pi = F(1.0 / kPi);
+    return f;
+  }
+};
+
+// Distance and heading errors in float (e_d2 = e_d^2 before the square root).
+struct ErrorsF {
+  float x_t, y_t, e_d2, e_d, e_psi;
+};
+inline ErrorsF errors_f(const TaskConstantsF& t, float x, float y, float psi) {
+  ErrorsF e;
+  e.x_t = x - t.x_d;
+  e.y_t = y - t.y_d;
+  e.e_d2 = e.x_t * e.x_t + e.y_t * e.y_t;
+  e.e_d = simd::sqrt(e.e_d2);
+  e.e_psi = ssa_f(t.psi_d - psi);
+  return e;
+}
+
+// The lane forms below take plain floats, not ErrorsF: a struct passed into a function inside an
+// `omp simd` loop is privatised to memory before inlining, which stops GCC vectorising the loop.
+// Float comparisons are the quiet simd::lt/le/ge/gt, combined with & and |: an ordered comparison
+// may trap on NaN, so GCC (without -fno-trapping-math) will not evaluate one speculatively, and one
+// that ends up under a condition stops the vectorisation of the whole loop.
+
+// §8 in float. Exact for u and the area (float thresholds); e_d, x~ and e_psi carry float rounding,
+// so near_boundary() says when the decision must be taken by the double docked() instead.
+inline bool docked_f(const TaskConstantsF& t, float e_d, float x_t, float e_psi, float u) {
+  using namespace simd;
+  const float ae = lt(e_psi, 0.0f) ? -e_psi : e_psi;
+  return le(e_d, t.dock_e_d_max) & ge(x_t, t.dock_x_min) & ge(u, t.dock_u_lo) & le(u, t.dock_u_hi) &
+         le(ae, t.dock_e_psi_max);
+}
+inline bool in_bounds_f(const TaskConstantsF& t, float x, float y) {
+  using namespace simd;
+  return ge(x, t.x_lo) & le(x, t.x_hi) & ge(y, t.y_lo) & le(y, t.y_hi);
+}
+// 1 when e_d, x~ or |e_psi| lies within a few float roundings (relative 4e-6 of the magnitudes
+// that enter it, about 60 ulp) of its success threshold, else 0. (An int: GCC 12 fails to vectorise
+// some uses of a bool made of OR-ed comparisons.)
+inline std::int32_t near_boundary(const TaskConstantsF& t, float e_d, float x_t, float e_psi, float x, float y,
+                          float psi) {
+  using simd::le;
+  constexpr float m = 4e-6f;
+  auto fabs_ = [](float v) { return simd::lt(v, 0.0f) ? -v : v; };
+  const float ae = fabs_(e_psi);
+  const std::int32_t ed = le(fabs_(e_d - t.dock_e_d_max), m * (e_d + fabs_(x) + fabs_(y) + fabs_(t.x_d) + fabs_(t.y_d))) ? 1 : 0;
+  const std::int32_t xt = le(fabs_(x_t - t.dock_x_min), m * (fabs_(x) + fabs_(t.x_d))) ? 1 : 0;
+  const std::int32_t ps = le(fabs_(ae - t.dock_e_psi_max), m * (fabs_(psi) + fabs_(t.psi_d) + 1.0f)) ? 1 : 0;
+  return ed | xt | ps;
+}
+
+// The shaping terms of §7 except r_n (a table of the step, see DockingEnv) in float, each as it
+// enters the sum. r_ed_dot = -(C_edd / 2)(tanh(K e_d_dot) + 1) is computed as the equal
+// -C_edd * logistic(2 K e_d_dot), which has no cancellation.
+struct RewardF {
+  float ed, ed_dot, epsi, u, adot;
+};
+inline RewardF shaping_f(const TaskConstantsF& t, float e_d2, float e_d, float e_psi, float e_d_prev, float u,
+                         float da_sum) {
+  RewardF rw;
+  const float e_d_dot = (e_d - e_d_prev) * t.inv_h;
+  using namespace simd;
+  const bool approaching = lt(e_d, e_d_prev);  // the sign of e_d_dot, exactly
+  const float ae = lt(e_psi, 0.0f) ? -e_psi : e_psi;
+  const float g_ed = t.C_ed * simd::exp(-e_d2 * t.inv_2s_ed2);
+  rw.ed = (le(ae, t.half_pi) & approaching) ? g_ed : 0.0f;
+  rw.ed_dot = -t.C_edd * simd::logistic(t.two_K * e_d_dot);
+  const float g_epsi = t.C_epsi * simd::exp(-(e_psi * e_psi) * t.inv_2s_epsi2);
+  rw.epsi = (le(e_d, t.e_d_near) & approaching) ? g_epsi : 0.0f;
+  const float u_d = ge(e_d, t.e_d_near) ? t.u_d_far : t.u_d_near;
+  const float du = u - u_d;
+  rw.u = t.C_u_plus_alpha * simd::exp(-(du * du) * t.inv_2s_u2) - t.alpha;
+  rw.adot = t.C_adot_inv_h * da_sum;
+  return rw;
+}
+
+// Reward::total() in float, same order.
+inline float total_f(const RewardF& r, float r_n, float terminal) {
+  return r.ed + r.ed_dot + r.epsi + r.u - r_n - r.adot + terminal;
 }
 
 }  // namespace otter::task

@@ -8,6 +8,8 @@
 #include <cmath>
 #include <cstdint>
 
+#include "otter/simd_math.hpp"
+
 namespace otter::rng {
 
 // What a stream is for; part of the key so streams never overlap.
@@ -50,6 +52,20 @@ struct Stream {
     const double u1 = 1.0 - uniform(2 * counter);  // (0, 1]
     const double u2 = uniform(2 * counter + 1);
     return std::sqrt(-2.0 * std::log(u1)) * std::cos(6.283185307179586476925 * u2);
+  }
+  // Two independent standard normals in float from the one draw `counter` (Box–Muller on its two
+  // 24-bit halves). Branch-free and vectorisable (simd_math.hpp), for batched per-lane use; the
+  // tails are cut at 5.77 sigma (probability 8e-9), which leaves the variance exact to 1e-7.
+  void normal2f(std::uint64_t counter, float& z0, float& z1) const { normal2f_from_bits(bits(counter), z0, z1); }
+
+  static void normal2f_from_bits(std::uint64_t b, float& z0, float& z1) {
+    const float u1 = static_cast<float>(static_cast<std::int32_t>(b >> 40)) * 0x1.0p-24f;  // [0, 1)
+    const float u2 = static_cast<float>(static_cast<std::int32_t>((b >> 8) & 0xffffff)) * 0x1.0p-24f;
+    const float r = simd::sqrt(-2.0f * simd::log(1.0f - u1));  // 1 - u1 in (0, 1], exact
+    float s, c;
+    simd::sincos(6.28318530717958647692f * u2, s, c);
+    z0 = r * c;
+    z1 = r * s;
   }
 };
 
