@@ -1,0 +1,640 @@
+// Evaluation (issue 5): metrics on hand-made trajectories with known answers, the Wilson interval
+// against textbook values, the scenario parser's errors, the suites' episodes, and end-to-end runs
+// of small suites with the scripted baseline that check the output files and their contents.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <functional>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include "otter/eval.hpp"
+
+using namespace otter;
+using namespace otter::eval;
+namespace fs = std::filesystem;
+
+namespace {
+
+constexpr double kPi = 3.14159265358979323846;
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+const double kNMax = make_model().n_max, kNMin = make_model().n_min;
+
+TrajRow row(double t, double x, double y, double psi_deg, double u, double nl, double nr) {
+  TrajRow r{};
+  r.t = t;
+  r.x = x;
+  r.y = y;
+  r.psi = psi_deg * kPi / 180.0;
+  r.u = u;
+  r.e_d = std::hypot(x, y);
+  r.e_psi = task::ssa(kPi - r.psi);
+  r.n_left = nl;
+  r.n_right = nr;
+  return r;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::exception& e) {
+    return e.what();
+  }
+  return "";
+}
+
+fs::path temp_dir(const std::string& name) {
+  auto d = fs::temp_directory_path() / ("otter_eval_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream f(p);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+std::vector<std::vector<std::string>> read_csv(const fs::path& p) {
+  std::vector<std::vector<std::string>> rows;
+  std::ifstream f(p);
+  std::string line;
+  while (std::getline(f, line)) {
+    std::vector<std::string> r;
+    std::stringstream ss(line);
+    std::string cell;
+    while (std::getline(ss, cell, ',')) r.push_back(cell);
+    if (!line.empty() && line.back() == ',') r.push_back("");
+    rows.push_back(r);
+  }
+  return rows;
+}
+
+TaskConfig case1() {
+  TaskConfig c;
+  c.name = "case1";
+  c.sim.h = 0.02;
+  c.current.enabled = false;
+  c.sensors.enabled = false;
+  c.obs.measured_current = false;
+  c.reward.C_n = 2.0;
+  c.reward.C_adot = 0.0;
+  c.reward.alpha = 0.5;
+  return c;
+}
+
+}  // namespace
+
+// ---- Metrics ------------------------------------------------------------------------------------
+
+TEST(EvalMetrics, DockingAtExactlyTheLimits) {
+  // Ends at e_d = 1 m, x = 0, u = 0.2 m/s, e_psi = 45 deg: every condition at its boundary.
+  const double h = 0.05;
+  Trajectory t = {row(0, 9, 0, 180, 1.0, 0, 0), row(h, 5, 0.5, 170, 0.8, 50, 50), row(2 * h, 2, 0.8, 150, 0.4, 50, 50),
+                  row(3 * h, 0.0, 1.0, 135, 0.2, 50, 50)};
+  const EpisodeMetrics m = compute_metrics(t, Outcome::docked, h, kNMax, kNMin);
+  EXPECT_EQ(m.outcome, Outcome::docked);
+  EXPECT_EQ(m.steps, 3);
+  EXPECT_DOUBLE_EQ(m.seconds, 0.15);
+  EXPECT_DOUBLE_EQ(m.time_to_dock, 0.15);
+  EXPECT_DOUBLE_EQ(m.final_e_d, 1.0);
+  EXPECT_DOUBLE_EQ(m.final_x, 0.0);
+  EXPECT_DOUBLE_EQ(m.final_y, 1.0);
+  EXPECT_DOUBLE_EQ(m.final_u, 0.2);
+  EXPECT_NEAR(m.final_abs_e_psi_deg, 45.0, 1e-12);
+  EXPECT_DOUBLE_EQ(m.mean_abs_dn_dt, 0.0);     // constant commands
+  EXPECT_DOUBLE_EQ(m.saturated_fraction, 0.0);
+  // The env's success test accepts exactly these limits (inclusive), and not one ulp beyond.
+  const task::TaskConstants tc = task::TaskConstants::from(TaskConfig{});
+  const auto e = task::errors(tc, 0.0, 1.0, task::deg2rad(135.0));
+  EXPECT_TRUE(task::docked(tc, task::Errors{e.x_t, e.y_t, 1.0, task::deg2rad(45.0)}, 0.2));
+  EXPECT_FALSE(task::docked(tc, task::Errors{e.x_t, e.y_t, std::nextafter(1.0, 2.0), e.e_psi}, 0.2));
+  EXPECT_FALSE(task::docked(tc, task::Errors{e.x_t, e.y_t, 1.0, task::deg2rad(45.0)}, std::nextafter(0.2, 1.0)));
+  EXPECT_FALSE(task::docked(tc, task::Errors{-1e-12, e.y_t, 1.0, task::deg2rad(45.0)}, 0.2));
+  // A failed episode has no time to dock.
+  EXPECT_TRUE(std::isnan(compute_metrics(t, Outcome::out_of_bounds, h, kNMax, kNMin).time_to_dock));
+}
+
+TEST(EvalMetrics, SaturatingThrust) {
+  // Left propeller bangs between the limits every step, right one holds 30 rad/s.
+  const double h = 0.05;
+  Trajectory t = {row(0, 9, 0, 180, 1, 0, 0)};
+  for (int k = 1; k <= 4; ++k) t.push_back(row(k * h, 9, 0, 180, 1, k % 2 ? kNMax : kNMin, 30));
+  EpisodeMetrics m = compute_metrics(t, Outcome::step_limit, h, kNMax, kNMin);
+  EXPECT_DOUBLE_EQ(m.saturated_fraction, 1.0);
+  // Three differences of (n_max - n_min) on one propeller, none on the other, over 2 x 3 terms.
+  EXPECT_NEAR(m.mean_abs_dn_dt, 3 * (kNMax - kNMin) / (2 * 3 * h), 1e-9);
+  EXPECT_NEAR(m.mean_abs_dn_dt, 2056.68, 0.01);  // (103.931 + 101.737) / 0.1
+  // Half of the steps at a limit; the first command is not differenced against row 0.
+  t = {row(0, 9, 0, 180, 1, 0, 0), row(h, 9, 0, 180, 1, 50, 50), row(2 * h, 9, 0, 180, 1, 50, kNMin),
+       row(3 * h, 9, 0, 180, 1, 50, 60), row(4 * h, 9, 0, 180, 1, kNMax - 1e-4, 60)};
+  m = compute_metrics(t, Outcome::step_limit, h, kNMax, kNMin);
+  EXPECT_DOUBLE_EQ(m.saturated_fraction, 0.5);
+  const double expect = (std::abs(kNMin - 50) + std::abs(60 - kNMin) + std::abs(kNMax - 1e-4 - 50)) / (2 * 3 * h);
+  EXPECT_NEAR(m.mean_abs_dn_dt, expect, 1e-9);
+  // One step: no rate.
+  t.resize(2);
+  EXPECT_TRUE(std::isnan(compute_metrics(t, Outcome::docked, h, kNMax, kNMin).mean_abs_dn_dt));
+}
+
+TEST(EvalMetrics, DivergenceIsCountedAndItsNaNsSkipped) {
+  const double h = 0.05;
+  Trajectory good = {row(0, 9, 0, 180, 1, 0, 0), row(h, 0.5, 0.0, 180, 0.1, 20, 20)};
+  Trajectory bad = {row(0, 9, 0, 180, 1, 0, 0), row(h, 8.9, 0, 180, 1, 20, 20)};
+  bad.push_back(row(2 * h, kNaN, kNaN, kNaN, kNaN, 20, 20));
+  const EpisodeMetrics mg = compute_metrics(good, Outcome::docked, h, kNMax, kNMin);
+  const EpisodeMetrics mb = compute_metrics(bad, Outcome::diverged, h, kNMax, kNMin);
+  EXPECT_EQ(mb.outcome, Outcome::diverged);
+  EXPECT_EQ(mb.steps, 2);
+  EXPECT_TRUE(std::isnan(mb.final_e_d));
+  EXPECT_TRUE(std::isnan(mb.final_abs_e_psi_deg));
+  EXPECT_TRUE(std::isnan(mb.time_to_dock));
+  Suite s;
+  s.episodes.resize(2);
+  s.episodes[0].group = s.episodes[1].group = "g";
+  const Summary sum = summarize(s, {mg, mb});
+  EXPECT_EQ(sum.episodes, 2);
+  EXPECT_EQ(sum.docked, 1);
+  EXPECT_EQ(sum.diverged, 1);
+  EXPECT_EQ(sum.out_of_bounds + sum.step_limit, 0);
+  EXPECT_DOUBLE_EQ(sum.success_rate, 0.5);
+  EXPECT_EQ(sum.final_e_d.n, 1);  // the NaN is skipped, not averaged
+  EXPECT_DOUBLE_EQ(sum.final_e_d.mean, 0.5);
+  EXPECT_EQ(sum.time_to_dock.n, 1);
+  EXPECT_DOUBLE_EQ(sum.time_to_dock.mean, 0.05);
+  ASSERT_EQ(sum.groups.size(), 1u);
+  EXPECT_EQ(sum.groups[0].docked, 1);
+}
+
+TEST(EvalMetrics, WilsonIntervalKnownValues) {
+  // 95 % Wilson score intervals (z = 1.95996), as tabulated by e.g. Newcombe (1998) and online
+  // calculators: 0/10 -> [0, 0.2775], 5/10 -> [0.2366, 0.7634], 10/10 -> [0.7225, 1],
+  // 81/100 -> [0.7222, 0.8749].
+  struct Case {
+    int k, n;
+    double lo, hi;
+  } cases[] = {{0, 10, 0.0, 0.2775}, {5, 10, 0.2366, 0.7634}, {10, 10, 0.7225, 1.0}, {81, 100, 0.7222, 0.8749}};
+  for (const Case& c : cases) {
+    const Interval i = wilson_interval(c.k, c.n);
+    EXPECT_NEAR(i.lo, c.lo, 5e-5) << c.k << "/" << c.n;
+    EXPECT_NEAR(i.hi, c.hi, 5e-5) << c.k << "/" << c.n;
+  }
+  EXPECT_EQ(wilson_interval(0, 10).lo, 0.0);
+  EXPECT_EQ(wilson_interval(10, 10).hi, 1.0);
+  const Interval none = wilson_interval(0, 0);
+  EXPECT_EQ(none.lo, 0.0);
+  EXPECT_EQ(none.hi, 1.0);
+  EXPECT_THROW(wilson_interval(11, 10), std::invalid_argument);
+}
+
+TEST(EvalMetrics, MeanAndMedian) {
+  Stat s = stat_of({3, 1, 2});
+  EXPECT_DOUBLE_EQ(s.mean, 2.0);
+  EXPECT_DOUBLE_EQ(s.median, 2.0);
+  s = stat_of({4, 1, kNaN, 2, 10});
+  EXPECT_EQ(s.n, 4);
+  EXPECT_DOUBLE_EQ(s.mean, 4.25);
+  EXPECT_DOUBLE_EQ(s.median, 3.0);
+  s = stat_of({kNaN});
+  EXPECT_EQ(s.n, 0);
+  EXPECT_TRUE(std::isnan(s.mean));
+}
+
+// ---- Scenario files -----------------------------------------------------------------------------
+
+TEST(EvalScenarios, ParsesColumnsInAnyOrderWithCommentsAndSeeds) {
+  const std::string text =
+      "# my starts\r\n"
+      "u0, x0,y0,psi0_deg,current_dir_deg,current_speed,seed\r\n"
+      "\r\n"
+      "1.0,9,-3,150,180,0.4,7\r\n"
+      "# a comment between rows\n"
+      "0.9,8,2.5,200,120,0,0\n";
+  const Suite s = parse_scenarios_csv(text, "s.csv");
+  ASSERT_EQ(s.episodes.size(), 2u);
+  const Scenario& a = s.episodes[0];
+  EXPECT_DOUBLE_EQ(a.init.x0, 9);
+  EXPECT_DOUBLE_EQ(a.init.y0, -3);
+  EXPECT_NEAR(a.init.psi0, 150 * kPi / 180, 1e-15);
+  EXPECT_DOUBLE_EQ(a.init.u0, 1.0);
+  EXPECT_DOUBLE_EQ(a.init.V_c, 0.4);
+  EXPECT_NEAR(a.init.beta_c, kPi, 1e-15);
+  EXPECT_EQ(a.seed.value(), 7u);
+  EXPECT_EQ(a.line, 4);
+  EXPECT_EQ(s.episodes[1].seed.value(), 0u);
+  EXPECT_EQ(s.episodes[1].line, 6);
+  // Without a seed column there is none.
+  const Suite t = parse_scenarios_csv("x0,y0,psi0_deg,u0,current_speed,current_dir_deg\n9,0,180,1,0,0\n");
+  EXPECT_FALSE(t.episodes[0].seed.has_value());
+}
+
+TEST(EvalScenarios, ErrorsNameLineAndColumn) {
+  const std::string H = "x0,y0,psi0_deg,u0,current_speed,current_dir_deg\n";
+  auto err = [](const std::string& text) { return error_of([&] { parse_scenarios_csv(text, "f.csv"); }); };
+  std::string e = err(H + "9,0,180,1,0,0\n9,abc,180,1,0,0\n");
+  EXPECT_NE(e.find("f.csv:3:2:"), std::string::npos) << e;
+  EXPECT_NE(e.find("y0"), std::string::npos) << e;
+  EXPECT_NE(e.find("'abc' is not a number"), std::string::npos) << e;
+  e = err(H + "9,0,180,1,0\n");
+  EXPECT_NE(e.find("f.csv:2:6:"), std::string::npos) << e;
+  EXPECT_NE(e.find("expected 6 fields, got 5"), std::string::npos) << e;
+  e = err(H + "9,0,180,1,0,0,5\n");
+  EXPECT_NE(e.find("f.csv:2:7:"), std::string::npos) << e;
+  e = err("x0,y0,heading,u0,current_speed,current_dir_deg\n");
+  EXPECT_NE(e.find("f.csv:1:3:"), std::string::npos) << e;
+  EXPECT_NE(e.find("unknown column 'heading'"), std::string::npos) << e;
+  e = err("x0,y0,psi0_deg,u0,current_speed\n");
+  EXPECT_NE(e.find("missing column 'current_dir_deg'"), std::string::npos) << e;
+  EXPECT_NE(e.find("f.csv:1:"), std::string::npos) << e;
+  e = err("x0,y0,x0,psi0_deg,u0,current_speed,current_dir_deg\n");
+  EXPECT_NE(e.find("f.csv:1:3: duplicate column 'x0'"), std::string::npos) << e;
+  e = err(H + "9,0,180,1,-0.1,0\n");
+  EXPECT_NE(e.find("f.csv:2:5:"), std::string::npos) << e;
+  EXPECT_NE(e.find(">= 0"), std::string::npos) << e;
+  e = err(H + "9,0,180,1,0,inf\n");
+  EXPECT_NE(e.find("f.csv:2:6:"), std::string::npos) << e;
+  e = err(H + "9,,180,1,0,0\n");
+  EXPECT_NE(e.find("f.csv:2:2:"), std::string::npos) << e;
+  EXPECT_NE(e.find("empty"), std::string::npos) << e;
+  e = err(H + "9,1.5x,180,1,0,0\n");
+  EXPECT_NE(e.find("f.csv:2:2:"), std::string::npos) << e;
+  e = err("x0,y0,psi0_deg,u0,current_speed,current_dir_deg,seed\n9,0,180,1,0,0,-3\n");
+  EXPECT_NE(e.find("f.csv:2:7:"), std::string::npos) << e;
+  EXPECT_NE(e.find("non-negative integer"), std::string::npos) << e;
+  e = err(H);
+  EXPECT_NE(e.find("no episodes"), std::string::npos) << e;
+  e = err("# only a comment\n");
+  EXPECT_NE(e.find("no header"), std::string::npos) << e;
+  e = error_of([] { load_scenarios_csv("/nonexistent/dir/s.csv"); });
+  EXPECT_NE(e.find("/nonexistent/dir/s.csv"), std::string::npos) << e;
+  // A start outside the operating area is an error naming the episode and its line.
+  const Suite out = parse_scenarios_csv(H + "9,0,180,1,0,0\n11,0,180,1,0,0\n", "f.csv");
+  e = error_of([&] { check_suite(out, TaskConfig{}); });
+  EXPECT_NE(e.find("episode 1 (line 3)"), std::string::npos) << e;
+  EXPECT_NE(e.find("outside the operating area"), std::string::npos) << e;
+}
+
+// ---- Suites -------------------------------------------------------------------------------------
+
+TEST(EvalSuites, Thesis71) {
+  const Suite s = make_suite("thesis-7.1", SuiteOptions{}, TaskConfig{});
+  ASSERT_EQ(s.episodes.size(), 5u);
+  const double want[5][3] = {{9, -3, 150}, {9, -2, 160}, {9, 0, 180}, {9, 2, 200}, {9, 3, 210}};
+  for (int k = 0; k < 5; ++k) {
+    const EpisodeInit& in = s.episodes[k].init;
+    EXPECT_EQ(in.x0, want[k][0]);
+    EXPECT_EQ(in.y0, want[k][1]);
+    EXPECT_NEAR(in.psi0 * 180 / kPi, want[k][2], 1e-12);
+    EXPECT_EQ(in.u0, 1.0);
+    EXPECT_EQ(in.V_c, 0.0);
+    EXPECT_EQ(s.episodes[k].start, k + 1);
+  }
+}
+
+TEST(EvalSuites, ThesisCase2IsSeededAndInRange) {
+  SuiteOptions o;
+  o.seed = 3;
+  const Suite a = make_suite("thesis-case2", o, TaskConfig{});
+  const Suite b = make_suite("thesis-case2", o, TaskConfig{});
+  o.seed = 4;
+  const Suite c = make_suite("thesis-case2", o, TaskConfig{});
+  ASSERT_EQ(a.episodes.size(), 50u);
+  int differ = 0;
+  double ymin = 1e9, ymax = -1e9;
+  for (int k = 0; k < 50; ++k) {
+    const EpisodeInit& in = a.episodes[k].init;
+    EXPECT_EQ(in.x0, 9.0);
+    EXPECT_GE(in.y0, -4.0);
+    EXPECT_LE(in.y0, 4.0);
+    EXPECT_GE(in.psi0 * 180 / kPi, 150.0 - 1e-9);
+    EXPECT_LE(in.psi0 * 180 / kPi, 210.0 + 1e-9);
+    EXPECT_GE(in.u0, 0.8);
+    EXPECT_LE(in.u0, 1.2);
+    EXPECT_EQ(in.V_c, 0.0);
+    EXPECT_EQ(in.y0, b.episodes[k].init.y0);
+    EXPECT_EQ(in.u0, b.episodes[k].init.u0);
+    differ += in.y0 != c.episodes[k].init.y0;
+    ymin = std::min(ymin, in.y0);
+    ymax = std::max(ymax, in.y0);
+  }
+  EXPECT_EQ(differ, 50);
+  EXPECT_LT(ymin, -2.0);  // spread over the range
+  EXPECT_GT(ymax, 2.0);
+}
+
+TEST(EvalSuites, Thesis72AllCurrentsOrAGivenOne) {
+  const Suite s = make_suite("thesis-7.2", SuiteOptions{}, TaskConfig{});
+  ASSERT_EQ(s.episodes.size(), 46u);  // 9 + 5 + 5 + 9 + 9 + 9
+  std::map<std::string, std::vector<int>> starts;
+  for (const Scenario& e : s.episodes) {
+    starts[e.group].push_back(e.start);
+    EXPECT_EQ(e.init.x0, 9.0);
+    EXPECT_EQ(e.init.y0, -5.0 + e.start);
+    const double psi[9] = {150, 160, 170, 175, 180, 185, 190, 200, 210};
+    EXPECT_NEAR(e.init.psi0 * 180 / kPi, psi[e.start - 1], 1e-12);
+    EXPECT_GE(e.init.u0, 0.8);
+    EXPECT_LE(e.init.u0, 1.2);
+  }
+  const std::vector<int> all{1, 2, 3, 4, 5, 6, 7, 8, 9}, odd{1, 3, 5, 7, 9};
+  EXPECT_EQ(starts.size(), 6u);
+  EXPECT_EQ(starts["Vc0.40_b180"], all);
+  EXPECT_EQ(starts["Vc0.20_b140"], odd);
+  EXPECT_EQ(starts["Vc0.20_b220"], odd);
+  EXPECT_EQ(starts["Vc0.40_b120"], all);
+  EXPECT_EQ(starts["Vc0.40_b240"], all);
+  EXPECT_EQ(starts["Vc0.50_b180"], all);
+  for (const Scenario& e : s.episodes)
+    if (e.group == "Vc0.20_b140") {
+      EXPECT_DOUBLE_EQ(e.init.V_c, 0.2);
+      EXPECT_NEAR(e.init.beta_c * 180 / kPi, 140.0, 1e-12);
+    }
+  SuiteOptions o;
+  o.current_speed = 0.3;
+  o.current_dir_deg = 200;
+  const Suite g = make_suite("thesis-7.2", o, TaskConfig{});
+  ASSERT_EQ(g.episodes.size(), 9u);
+  for (const Scenario& e : g.episodes) {
+    EXPECT_EQ(e.init.V_c, 0.3);
+    EXPECT_NEAR(e.init.beta_c * 180 / kPi, 200.0, 1e-12);
+    EXPECT_EQ(e.group, "Vc0.30_b200");
+  }
+  o.current_dir_deg.reset();
+  EXPECT_NE(error_of([&] { make_suite("thesis-7.2", o, TaskConfig{}); }).find("both"), std::string::npos);
+}
+
+TEST(EvalSuites, CurrentGridHas270Episodes) {
+  const Suite s = make_suite("current-grid", SuiteOptions{}, TaskConfig{});
+  ASSERT_EQ(s.episodes.size(), 270u);
+  std::map<std::pair<int, int>, int> cells;
+  std::map<int, double> u0_of_start;
+  for (const Scenario& e : s.episodes) {
+    const int v = static_cast<int>(std::lround(e.init.V_c * 10));
+    const int b = static_cast<int>(std::lround(e.init.beta_c * 180 / kPi));
+    EXPECT_NEAR(e.init.V_c, v / 10.0, 1e-15);
+    EXPECT_TRUE(b == 120 || b == 150 || b == 180 || b == 210 || b == 240) << b;
+    ++cells[{v, b}];
+    // The same start has the same u0 in every cell.
+    auto [it, fresh] = u0_of_start.emplace(e.start, e.init.u0);
+    if (!fresh) {
+      EXPECT_EQ(it->second, e.init.u0);
+    }
+  }
+  EXPECT_EQ(cells.size(), 30u);
+  for (const auto& [k, n] : cells) EXPECT_EQ(n, 9);
+  EXPECT_EQ(cells.begin()->first.first, 0);
+  EXPECT_EQ(cells.rbegin()->first.first, 5);
+  SuiteOptions o;
+  o.current_speed = 0.1;
+  o.current_dir_deg = 180;
+  EXPECT_THROW(make_suite("current-grid", o, TaskConfig{}), EvalError);
+}
+
+TEST(EvalSuites, RandomFollowsTheTrainingDistribution) {
+  SuiteOptions o;
+  o.episodes = 400;
+  o.seed = 9;
+  TaskConfig cfg;
+  const Suite s = make_suite("random", o, cfg);
+  ASSERT_EQ(s.episodes.size(), 400u);
+  double vmax = 0;
+  for (const Scenario& e : s.episodes) {
+    const EpisodeInit& in = e.init;
+    EXPECT_GE(in.x0, 5.0);
+    EXPECT_LE(in.x0, 9.5);
+    EXPECT_GE(in.y0, -4.0);
+    EXPECT_LE(in.y0, 4.0);
+    const double psi = in.psi0 * 180 / kPi;
+    if (in.y0 < 0) {
+      EXPECT_GE(psi, 150 - 1e-9);
+      EXPECT_LE(psi, 180 + 1e-9);
+    } else {
+      EXPECT_GE(psi, 180 - 1e-9);
+      EXPECT_LE(psi, 210 + 1e-9);
+    }
+    EXPECT_GE(in.V_c, 0.0);
+    EXPECT_LE(in.V_c, 0.5);
+    EXPECT_GE(in.beta_c * 180 / kPi, 120 - 1e-9);
+    EXPECT_LE(in.beta_c * 180 / kPi, 240 + 1e-9);
+    vmax = std::max(vmax, in.V_c);
+  }
+  EXPECT_GT(vmax, 0.45);
+  cfg.current.enabled = false;
+  for (const Scenario& e : make_suite("random", o, cfg).episodes) EXPECT_EQ(e.init.V_c, 0.0);
+  EXPECT_EQ(make_suite("random", SuiteOptions{}, cfg).episodes.size(), 1000u);  // the default
+  EXPECT_NE(error_of([] { make_suite("nope", SuiteOptions{}, TaskConfig{}); }).find("unknown suite 'nope'"),
+            std::string::npos);
+}
+
+// ---- Running ------------------------------------------------------------------------------------
+
+TEST(EvalRun, ScriptedBaselineDocksThesis71AndWritesTheFiles) {
+  const TaskConfig cfg = case1();
+  const Suite suite = make_suite("thesis-7.1", SuiteOptions{}, cfg);
+  ScriptedPolicy pol(cfg);
+  RunOptions ro;
+  int seen = 0;
+  ro.on_episode = [&](int, const Trajectory&, const EpisodeMetrics&) { ++seen; };
+  const RunResult r = run_suite(cfg, suite, pol, ro);
+  EXPECT_EQ(seen, 5);
+  ASSERT_EQ(r.episodes.size(), 5u);
+  ASSERT_EQ(r.trajectories.size(), 5u);
+  const task::TaskConstants tc = task::TaskConstants::from(cfg);
+  for (int k = 0; k < 5; ++k) {
+    const EpisodeMetrics& m = r.episodes[k];
+    const Trajectory& t = r.trajectories[k];
+    EXPECT_EQ(m.outcome, Outcome::docked) << k;
+    ASSERT_EQ(static_cast<int>(t.size()), m.steps + 1);
+    // Row 0 is the start; the last row is the true final state (recovered after the autoreset),
+    // which satisfies every docking condition.
+    EXPECT_NEAR(t[0].x, suite.episodes[k].init.x0, 1e-6);
+    EXPECT_NEAR(t[0].y, suite.episodes[k].init.y0, 1e-6);
+    EXPECT_NEAR(t[0].u, 1.0, 1e-6);
+    const TrajRow& f = t.back();
+    EXPECT_TRUE(task::docked(tc, task::errors(tc, f.x, f.y, f.psi), f.u)) << k;
+    EXPECT_FALSE(task::docked(tc, task::errors(tc, t[t.size() - 2].x, t[t.size() - 2].y, t[t.size() - 2].psi),
+                              t[t.size() - 2].u));
+    EXPECT_DOUBLE_EQ(m.final_e_d, f.e_d);
+    EXPECT_DOUBLE_EQ(m.time_to_dock, m.steps * 0.02);
+    EXPECT_GT(m.ret, 0.0);  // docking bonus
+    EXPECT_DOUBLE_EQ(f.t, m.steps * 0.02);
+    for (std::size_t j = 1; j < t.size(); ++j) {
+      EXPECT_NEAR(t[j].t - t[j - 1].t, 0.02, 1e-12);
+      EXPECT_EQ(t[j].n_left, static_cast<float>(t[j].n_left));  // commands are the env's floats
+    }
+  }
+  // Same inputs, same results.
+  const RunResult r2 = run_suite(cfg, suite, pol, RunOptions{});
+  for (int k = 0; k < 5; ++k) {
+    EXPECT_EQ(r2.episodes[k].steps, r.episodes[k].steps);
+    EXPECT_EQ(r2.episodes[k].final_x, r.episodes[k].final_x);
+  }
+
+  const fs::path dir = temp_dir("t71");
+  RunInfo info;
+  info.suite = suite.name;
+  info.policy = "scripted";
+  info.policy_kind = "scripted";
+  info.config_toml = to_toml(cfg);
+  info.config_name = cfg.name;
+  write_outputs(dir.string(), info, suite, r);
+  const std::string js = slurp(dir / "summary.json");
+  EXPECT_NE(js.find("\"suite\": \"thesis-7.1\""), std::string::npos);
+  EXPECT_NE(js.find("\"success_rate\": 1,"), std::string::npos) << js;
+  EXPECT_NE(js.find("\"outcomes\": {\"docked\": 5, \"out_of_bounds\": 0, \"step_limit\": 0, \"diverged\": 0}"),
+            std::string::npos);
+  EXPECT_NE(js.find("\"success_wilson95\": [0.5655"), std::string::npos) << js;  // 5/5: [0.5655, 1]
+  EXPECT_NE(js.find("\"config_toml\": \"name = \\\"case1\\\""), std::string::npos);
+  EXPECT_NE(js.find("\"final_e_d\": {\"mean\": "), std::string::npos);
+  EXPECT_NE(js.find("\"policy\": \"scripted\""), std::string::npos);
+  const auto rows = read_csv(dir / "episodes.csv");
+  ASSERT_EQ(rows.size(), 6u);
+  const std::vector<std::string>& hdr = rows[0];
+  auto col = [&](const std::string& n) {
+    for (std::size_t i = 0; i < hdr.size(); ++i)
+      if (hdr[i] == n) return i;
+    ADD_FAILURE() << "no column " << n;
+    return std::size_t(0);
+  };
+  for (int k = 0; k < 5; ++k) {
+    const auto& rw = rows[k + 1];
+    ASSERT_EQ(rw.size(), hdr.size());
+    EXPECT_EQ(rw[col("episode")], std::to_string(k));
+    EXPECT_EQ(rw[col("outcome")], "docked");
+    EXPECT_EQ(std::stoi(rw[col("steps")]), r.episodes[k].steps);
+    EXPECT_NEAR(std::stod(rw[col("x0")]), suite.episodes[k].init.x0, 1e-9);
+    EXPECT_NEAR(std::stod(rw[col("y0")]), suite.episodes[k].init.y0, 1e-9);
+    EXPECT_NEAR(std::stod(rw[col("psi0_deg")]), suite.episodes[k].init.psi0 * 180 / kPi, 1e-6);
+    EXPECT_NEAR(std::stod(rw[col("final_e_d")]), r.episodes[k].final_e_d, 1e-5);
+    EXPECT_LE(std::stod(rw[col("final_abs_e_psi_deg")]), 45.0);
+    EXPECT_FALSE(rw[col("time_to_dock")].empty());
+  }
+  for (int k = 0; k < 5; ++k) {
+    const auto tr = read_csv(dir / "trajectories" / trajectory_filename(k));
+    ASSERT_EQ(tr.size(), r.trajectories[k].size() + 1);
+    EXPECT_EQ(tr[0][0], "step");
+    EXPECT_EQ(tr[0].size(), 14u);
+    EXPECT_NEAR(std::stod(tr.back()[2]), r.trajectories[k].back().x, 1e-5);
+    EXPECT_NEAR(std::stod(tr[1][4]), suite.episodes[k].init.psi0 * 180 / kPi, 1e-4);  // psi_deg at row 0
+  }
+  fs::remove_all(dir);
+}
+
+TEST(EvalRun, SeedColumnPinsTheNoiseOfAnEpisode) {
+  // Case 2 has sensor noise: an episode's result depends on its seed (and its place among the
+  // episodes with that seed), not on the other rows of the file.
+  TaskConfig cfg = case1();
+  cfg.sim.h = 0.05;
+  cfg.sensors.enabled = true;
+  cfg.sensors.sigma_pos = 0.3;  // large noise so that seeds visibly matter
+  const std::string H = "x0,y0,psi0_deg,u0,current_speed,current_dir_deg,seed\n";
+  const Suite alone = parse_scenarios_csv(H + "9,-2,160,1,0,0,42\n");
+  const Suite mixed = parse_scenarios_csv(H + "8,3,200,1,0,0,5\n9,-2,160,1,0,0,42\n7,0,180,1,0,0,6\n");
+  const Suite other = parse_scenarios_csv(H + "9,-2,160,1,0,0,43\n");
+  ScriptedPolicy pol(cfg);
+  const RunResult a = run_suite(cfg, alone, pol, RunOptions{});
+  const RunResult m = run_suite(cfg, mixed, pol, RunOptions{});
+  const RunResult o = run_suite(cfg, other, pol, RunOptions{});
+  EXPECT_EQ(a.episodes[0].steps, m.episodes[1].steps);
+  EXPECT_EQ(a.episodes[0].final_x, m.episodes[1].final_x);
+  EXPECT_EQ(a.episodes[0].seed, 42u);
+  EXPECT_EQ(m.episodes[0].seed, 5u);
+  EXPECT_NE(a.episodes[0].final_x, o.episodes[0].final_x);
+}
+
+TEST(EvalRun, ScriptedBaselineOnTheCurrentGrid) {
+  // The reference numbers of the README: with the measured current (x2) the baseline docks most of
+  // the grid; without it (x1) it fails in the side currents.
+  TaskConfig cfg;  // case 3, measured current
+  const Suite grid = make_suite("current-grid", SuiteOptions{}, cfg);
+  ScriptedPolicy dvl(cfg);
+  RunOptions ro;
+  ro.keep_trajectories = false;
+  const Summary s = summarize(grid, run_suite(cfg, grid, dvl, ro).episodes);
+  EXPECT_GE(s.docked, 243) << "baseline regressed below 90 % on the current grid";
+  EXPECT_EQ(s.diverged, 0);
+  int no_current = 0;
+  for (const GroupSummary& g : s.groups) {
+    if (g.V_c == 0.0) no_current += g.docked;
+  }
+  EXPECT_EQ(no_current, 45);
+  cfg.obs.measured_current = false;
+  ScriptedPolicy blind(cfg);
+  const Summary b = summarize(grid, run_suite(cfg, grid, blind, ro).episodes);
+  EXPECT_LT(b.docked, s.docked);
+}
+
+TEST(EvalRun, PolicyWithTheWrongObservationSizeIsAnError) {
+  TaskConfig cfg;  // x2 (10)
+  TaskConfig x1 = cfg;
+  x1.obs.measured_current = false;
+  ScriptedPolicy pol(x1);  // expects 8
+  const Suite s = make_suite("thesis-7.1", SuiteOptions{}, cfg);
+  const std::string e = error_of([&] { run_suite(cfg, s, pol, RunOptions{}); });
+  EXPECT_NE(e.find("expects 8 observations"), std::string::npos) << e;
+}
+
+TEST(EvalRun, NonFiniteActionsAreCountedAndTheRunFinishes) {
+  struct NaNPolicy : Policy {
+    std::string name() const override { return "nan"; }
+    void act(const float*, int n, float* a, const std::uint64_t*) override {
+      for (int i = 0; i < 2 * n; ++i) a[i] = std::numeric_limits<float>::quiet_NaN();
+    }
+  } pol;
+  TaskConfig cfg = case1();
+  cfg.sim.max_steps = 50;
+  const Suite s = make_suite("thesis-7.1", SuiteOptions{}, cfg);
+  const RunResult r = run_suite(cfg, s, pol, RunOptions{});
+  for (const EpisodeMetrics& m : r.episodes) {
+    EXPECT_EQ(m.outcome, Outcome::step_limit);
+    EXPECT_EQ(m.steps, 50);
+    EXPECT_DOUBLE_EQ(m.mean_abs_dn_dt, 0.0);  // NaN -> 0 command
+  }
+  EXPECT_EQ(r.counters.nonfinite_actions, 5 * 50 * 2);
+}
+
+TEST(EvalPlots, MissingPythonIsAWarningNotAnError) {
+  const fs::path dir = temp_dir("noplot");
+  setenv("OTTER_PYTHON", "/nonexistent/python3", 1);
+  EXPECT_FALSE(make_plots(dir.string(), "", true));
+  unsetenv("OTTER_PYTHON");
+  EXPECT_FALSE(make_plots(dir.string(), "/nonexistent/plot_eval.py", true));
+  fs::remove_all(dir);
+}
+
+TEST(EvalPlots, PlotScriptMakesThePngs) {
+  if (access("/usr/bin/python3", X_OK) != 0 ||
+      std::system("/usr/bin/python3 -s -c 'import matplotlib, numpy' >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "no /usr/bin/python3 with matplotlib";
+  const TaskConfig cfg;  // case 3
+  SuiteOptions o;
+  o.current_speed = 0.4;
+  o.current_dir_deg = 120;
+  const Suite suite = make_suite("thesis-7.2", o, cfg);
+  ScriptedPolicy pol(cfg);
+  const RunResult r = run_suite(cfg, suite, pol, RunOptions{});
+  const fs::path dir = temp_dir("plots");
+  RunInfo info;
+  info.suite = suite.name;
+  info.policy = info.policy_kind = "scripted";
+  info.config_toml = to_toml(cfg);
+  write_outputs(dir.string(), info, suite, r);
+  ASSERT_TRUE(make_plots(dir.string(), "", true));
+  for (const char* f : {"ned_Vc0.40_b120.png", "timeseries_Vc0.40_b120.png", "thrusters_Vc0.40_b120.png"}) {
+    const fs::path p = dir / "plots" / f;
+    ASSERT_TRUE(fs::exists(p)) << p;
+    EXPECT_GT(fs::file_size(p), 20000u) << p;
+    std::ifstream png(p, std::ios::binary);
+    char sig[8];
+    png.read(sig, 8);
+    EXPECT_EQ(std::string(sig + 1, 3), "PNG");
+  }
+  fs::remove_all(dir);
+}
