@@ -281,7 +281,8 @@ void DockingEnv::begin_episode(int i) {
       in.beta_c = task::deg2rad(s.uniform(kBeta, cfg_.current.dir_min_deg, cfg_.current.dir_max_deg));
     } else {
       in.V_c = 0.0;
-      in.beta_c = 0.0;
+      // No current: its direction is meaningless; observe the centre of the scaled range.
+      in.beta_c = task::deg2rad(cfg_.obs.current_dir_center_deg);
     }
   }
   // Start at the hydrostatic equilibrium in heave, roll and pitch (§1), moving at u0.

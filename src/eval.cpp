@@ -104,7 +104,9 @@ Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskCon
   if (given && (!std::isfinite(*opt.current_speed) || *opt.current_speed < 0 || !std::isfinite(*opt.current_dir_deg)))
     throw EvalError("the current must be finite, with speed >= 0");
   const double V = given ? *opt.current_speed : 0.0;
-  const double B = given ? *opt.current_dir_deg : 0.0;
+  // Without a current its direction is meaningless; use the centre of the observation's scale so
+  // that a measured-current policy sees an in-distribution observation.
+  const double B = given ? *opt.current_dir_deg : cfg.obs.current_dir_center_deg;
   Suite s;
   s.name = name;
   if (name == "thesis-7.1") {
@@ -175,7 +177,7 @@ Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskCon
         e.init.beta_c = rad(r.uniform(5, cfg.current.dir_min_deg, cfg.current.dir_max_deg));
       } else {
         e.init.V_c = 0;
-        e.init.beta_c = 0;
+        e.init.beta_c = rad(cfg.obs.current_dir_center_deg);
       }
       e.group = name;
       s.episodes.push_back(e);

@@ -28,6 +28,7 @@
 #include "otter/config.hpp"
 #include "otter/docking_task.hpp"
 #include "otter/dynamics.hpp"
+#include "otter/env_snapshot.hpp"
 #include "otter/model.hpp"
 #include "otter/vec_env.hpp"
 
@@ -47,7 +48,7 @@ struct EpisodeInit {
   double beta_c = 0.0;         // direction the current flows towards [rad]
 };
 
-class DockingEnv final : public VecEnv {
+class DockingEnv final : public VecEnv, public EnvSnapshot {
  public:
   // threads: OpenMP threads for step() (0 = all cores); a batch uses at most one thread per 128
   // envs (8 blocks), so small batches skip the parallel region. Results never depend on it.
@@ -94,6 +95,11 @@ class DockingEnv final : public VecEnv {
   int threads() const { return threads_; }
   void set_threads(int threads);
 
+  // EnvSnapshot: the complete dynamic state (true states, episode bookkeeping, RNG keys, output
+  // buffers), so that training resumes bit-exactly. load_state checks size, config and layout.
+  std::string save_state() const override;
+  void load_state(const std::string& bytes) override;
+
   // Map a normalised action in [-1, 1] to a shaft speed [rad/s] (§6): piecewise linear,
   // 0 -> 0, +1 -> n_max, -1 -> n_min.
   double action_to_n(double a) const;
@@ -108,6 +114,8 @@ class DockingEnv final : public VecEnv {
   void step_blocks_range(int b0, int b1, const float* actions, Scratch& s);
   void finish_block_scalar(int b, Scratch& s);  // near-boundary outcomes, episode ends, autoreset
   void write_rows(const float* soa, int b, std::uint32_t lanes, float* dst) const;
+  // Visits every member that save_state/load_state carry (docking_env_snapshot.cpp).
+  template <class Archive> void serialize(Archive& ar);
 
   TaskConfig cfg_;
   task::TaskConstants tc_;
