@@ -1,0 +1,232 @@
+// Checkpoints: bit-exact round trip, layout errors naming the tensor, corrupt/truncated files,
+// and atomicity under SIGKILL at random moments of a write.
+#include <gtest/gtest.h>
+
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "otter_rl/checkpoint.hpp"
+#include "otter_rl/threads.hpp"
+#include "otter_rl/trainer.hpp"
+#include "rl/toy_envs.hpp"
+
+using namespace otter;
+using namespace otter::rl;
+namespace fs = std::filesystem;
+
+namespace {
+
+fs::path temp_dir(const std::string& name) {
+  auto d = fs::temp_directory_path() / ("otter_rl_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+RunConfig small_config() {
+  RunConfig cfg;
+  cfg.train.seed = 11;
+  cfg.ppo.steps_per_env = 16;
+  cfg.train.total_steps = 100'000;
+  return cfg;
+}
+
+std::string error_of(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const CheckpointError& e) {
+    return e.what();
+  }
+  return "<no CheckpointError>";
+}
+
+std::string read_all(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+void write_all(const fs::path& p, const std::string& s) { std::ofstream(p, std::ios::binary) << s; }
+
+void expect_dicts_equal(const TensorDict& a, const TensorDict& b) {
+  ASSERT_EQ(a.size(), b.size());
+  for (const auto& [k, t] : a) {
+    ASSERT_TRUE(b.count(k)) << k;
+    EXPECT_EQ(t.scalar_type(), b.at(k).scalar_type()) << k;
+    EXPECT_TRUE(torch::equal(t, b.at(k))) << "tensor " << k << " differs";
+  }
+}
+
+}  // namespace
+
+TEST(Checkpoint, RoundTripIsBitExact) {
+  configure_threads(1);
+  auto dir = temp_dir("roundtrip");
+  toy::PointMass env_a(32);
+  Trainer a(small_config(), env_a);
+  a.iterate();
+  a.iterate();
+  const auto path = (dir / "latest.pt").string();
+  a.save_checkpoint(path);
+  const TensorDict saved = a.state_dict();
+  expect_dicts_equal(load_tensors(path), saved);
+
+  toy::PointMass env_b(32);
+  Trainer b(small_config(), env_b);
+  EXPECT_TRUE(b.load_checkpoint(path));  // exact: the toy env supports EnvSnapshot
+  expect_dicts_equal(b.state_dict(), saved);
+  EXPECT_EQ(b.iteration(), 2);
+  EXPECT_EQ(b.global_step(), 2 * 16 * 32);
+  fs::remove_all(dir);
+}
+
+TEST(Checkpoint, MissingExtraAndMismatchedTensorsAreNamed) {
+  configure_threads(1);
+  auto dir = temp_dir("layout");
+  toy::PointMass env(8);
+  Trainer tr(small_config(), env);
+  TensorDict d = tr.state_dict();
+  const auto path = (dir / "x.pt").string();
+
+  TensorDict missing = d;
+  missing.erase("model.actor.2.weight");
+  missing.erase("optim.critic.0.bias.exp_avg_sq");
+  save_tensors(path, missing);
+  auto msg = error_of([&] { tr.load_checkpoint(path); });
+  EXPECT_NE(msg.find("missing tensor(s): model.actor.2.weight, optim.critic.0.bias.exp_avg_sq"), std::string::npos) << msg;
+
+  TensorDict extra = d;
+  extra["model.actor.9.weight"] = torch::zeros({3});
+  save_tensors(path, extra);
+  msg = error_of([&] { tr.load_checkpoint(path); });
+  EXPECT_NE(msg.find("extra tensor(s): model.actor.9.weight"), std::string::npos) << msg;
+
+  RunConfig wide = small_config();
+  wide.ppo.actor_hidden = {32, 64};
+  toy::PointMass env2(8);
+  Trainer other(wide, env2);
+  other.save_checkpoint(path);
+  msg = error_of([&] { tr.load_checkpoint(path); });
+  EXPECT_NE(msg.find("tensor 'model.actor.0.bias' is Float[32], expected Float[64]"), std::string::npos) << msg;
+
+  toy::PointMass env3(9);  // another number of envs
+  Trainer bigger(small_config(), env3);
+  bigger.save_checkpoint(path);
+  msg = error_of([&] { tr.load_checkpoint(path); });
+  EXPECT_NE(msg.find("was written for 9 envs, this run has 8"), std::string::npos) << msg;
+  fs::remove_all(dir);
+}
+
+TEST(Checkpoint, CorruptOrTruncatedFilesGiveClearErrors) {
+  configure_threads(1);
+  auto dir = temp_dir("corrupt");
+  toy::PointMass env(8);
+  Trainer tr(small_config(), env);
+  const auto good = dir / "good.pt", bad = dir / "bad.pt";
+  tr.save_checkpoint(good.string());
+  const std::string bytes = read_all(good);
+
+  for (std::size_t keep : {std::size_t{0}, std::size_t{10}, bytes.size() / 2, bytes.size() - 1}) {
+    write_all(bad, bytes.substr(0, keep));
+    auto msg = error_of([&] { load_tensors(bad.string()); });
+    EXPECT_NE(msg.find("truncated"), std::string::npos) << keep << ": " << msg;
+    EXPECT_NE(msg.find(bad.string()), std::string::npos) << msg;
+  }
+  std::string flipped = bytes;
+  flipped[bytes.size() / 3] ^= 0x5a;
+  write_all(bad, flipped);
+  auto msg = error_of([&] { load_tensors(bad.string()); });
+  EXPECT_NE(msg.find("corrupt: checksum mismatch"), std::string::npos) << msg;
+
+  write_all(bad, std::string(5000, 'x'));
+  msg = error_of([&] { load_tensors(bad.string()); });
+  EXPECT_NE(msg.find("not an otter checkpoint"), std::string::npos) << msg;
+
+  msg = error_of([&] { load_tensors((dir / "nope.pt").string()); });
+  EXPECT_NE(msg.find("cannot open checkpoint"), std::string::npos) << msg;
+
+  // A correct trailer around bytes that are not a LibTorch archive: the parse error is wrapped.
+  const std::string payload(100, 'q');
+  std::string wrapped = payload + "OTRLCKP1";
+  std::uint64_t h = 1469598103934665603ull;  // FNV-1a-64, as in checkpoint.cpp
+  for (char ch : payload) h = (h ^ static_cast<unsigned char>(ch)) * 1099511628211ull;
+  for (std::uint64_t v : {static_cast<std::uint64_t>(payload.size()), h})
+    for (int i = 0; i < 8; ++i) wrapped.push_back(static_cast<char>((v >> (8 * i)) & 0xff));
+  msg = error_of([&] { decode_tensors(wrapped, "wrapped"); });
+  EXPECT_NE(msg.find("'wrapped' could not be parsed"), std::string::npos) << msg;
+  fs::remove_all(dir);
+}
+
+TEST(Checkpoint, SigkillDuringWritesAlwaysLeavesALoadableCheckpoint) {
+  configure_threads(1);
+  auto dir = temp_dir("sigkill");
+  const auto path = (dir / "latest.pt").string();
+  std::mt19937 rng(2024);
+  int killed_while_writing = 0;
+  std::int64_t last_seen = -1;
+  for (int round = 0; round < 40; ++round) {
+    int ready[2];
+    ASSERT_EQ(::pipe(ready), 0);
+    pid_t pid = ::fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      ::close(ready[0]);
+      // Child: rewrite the checkpoint forever; every version is self-consistent (all == i).
+      for (std::int64_t i = round * 1000000;; ++i) {
+        TensorDict d;
+        d["progress.iteration"] = int_tensor(i);
+        d["payload"] = torch::full({256 * 1024}, static_cast<float>(i % 1000003));
+        save_tensors(path, d);
+        if (i == round * 1000000) {
+          char c = 1;
+          if (::write(ready[1], &c, 1) != 1) ::_exit(3);
+        }
+      }
+    }
+    ::close(ready[1]);
+    char c;
+    ASSERT_EQ(::read(ready[0], &c, 1), 1);  // at least one complete write of this round
+    ::close(ready[0]);
+    ::usleep(std::uniform_int_distribution<int>(0, 20000)(rng));
+    ::kill(pid, SIGKILL);
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    ASSERT_TRUE(WIFSIGNALED(status));
+    // Whatever moment the kill hit, latest.pt is a complete checkpoint of one version.
+    TensorDict d = load_tensors(path);
+    const std::int64_t it = tensor_int(d.at("progress.iteration"));
+    EXPECT_GE(it, round * 1000000);
+    EXPECT_GT(it, last_seen);
+    last_seen = it;
+    EXPECT_TRUE(torch::all(d.at("payload") == static_cast<float>(it % 1000003)).item<bool>());
+  }
+  for (const auto& e : fs::directory_iterator(dir))  // one per child killed inside a write
+    if (e.path().filename().string().find(".tmp.") != std::string::npos) ++killed_while_writing;
+  std::printf("left-over temp files (writes interrupted by SIGKILL): %d of 40 kills\n", killed_while_writing);
+  EXPECT_GT(killed_while_writing, 0);  // the kills really did hit writes in progress
+  fs::remove_all(dir);
+}
+
+TEST(Checkpoint, DeterministicPolicyMatchesTheTrainedActor) {
+  configure_threads(1);
+  auto dir = temp_dir("policy");
+  toy::PointMass env(16);
+  Trainer tr(small_config(), env);
+  tr.iterate();
+  const auto path = (dir / "p.pt").string();
+  tr.save_checkpoint(path);
+  auto pol = DeterministicPolicy::load(path);
+  ASSERT_EQ(pol.obs_dim(), 2);
+  ASSERT_EQ(pol.act_dim(), 1);
+  auto obs = torch::randn({16, 2}) * 3;
+  std::vector<float> act(16);
+  pol.act(obs.data_ptr<float>(), 16, act.data());
+  torch::NoGradGuard ng;
+  auto ref = tr.model()->action_mean(tr.obs_normalizer().normalize(obs)).clamp(-1, 1).contiguous();
+  for (int i = 0; i < 16; ++i) EXPECT_EQ(act[i], ref.data_ptr<float>()[i]);
+  EXPECT_EQ(pol.config_toml(), to_toml(tr.config()));
+  fs::remove_all(dir);
+}

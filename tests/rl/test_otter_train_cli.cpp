@@ -1,0 +1,128 @@
+// otter_train end to end on the real DockingEnv (tiny runs): run-dir layout, resume, SIGTERM,
+// bad arguments.
+#include <gtest/gtest.h>
+
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <thread>
+
+#include "otter/config.hpp"
+#include "otter_rl/checkpoint.hpp"
+#include "otter_rl/trainer.hpp"
+
+using namespace otter;
+using namespace otter::rl;
+namespace fs = std::filesystem;
+
+namespace {
+
+const std::string kExe = std::string(OTTER_BUILD_DIR) + "/otter_train";
+
+fs::path fresh_dir(const std::string& name) {
+  auto d = fs::temp_directory_path() / ("otter_train_cli_" + name + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  return d;
+}
+
+// Start otter_train with args; stderr to `log`. Returns the pid.
+pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
+  pid_t pid = ::fork();
+  if (pid == 0) {
+    FILE* f = std::fopen(log.c_str(), "w");
+    if (f) ::dup2(::fileno(f), 2), ::dup2(::fileno(f), 1);
+    std::vector<char*> argv{const_cast<char*>(kExe.c_str())};
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    ::execv(kExe.c_str(), argv.data());
+    ::_exit(127);
+  }
+  return pid;
+}
+
+int wait_exit(pid_t pid) {
+  int st = 0;
+  ::waitpid(pid, &st, 0);
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+int run(const std::vector<std::string>& args, const fs::path& log) { return wait_exit(spawn(args, log)); }
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+int csv_rows(const fs::path& p) {
+  std::ifstream in(p);
+  std::string line;
+  int n = -1;  // header
+  while (std::getline(in, line)) ++n;
+  return n;
+}
+
+}  // namespace
+
+TEST(OtterTrainCli, RunDirLayoutAndResume) {
+  ASSERT_TRUE(fs::exists(kExe)) << kExe;
+  const fs::path dir = fresh_dir("layout"), log = dir.string() + ".log";
+  // 64 envs x 64 steps = 4096 steps per iteration.
+  ASSERT_EQ(run({"--envs", "64", "--total-steps", "12288", "--seed", "4", "--threads", "1", "--run-dir", dir.string(),
+                 "--set", "train.checkpoint_every=2"},
+                log),
+            0)
+      << slurp(log);
+  EXPECT_EQ(csv_rows(dir / "metrics.csv"), 3);
+  EXPECT_NE(slurp(log).find("it     3 |"), std::string::npos) << slurp(log);
+  const RunConfig cfg = load_run_config((dir / "config.toml").string());
+  EXPECT_EQ(cfg.train.envs, 64);
+  EXPECT_EQ(cfg.train.seed, 4u);
+  EXPECT_EQ(cfg.train.checkpoint_every, 2);
+  EXPECT_EQ(checkpoint_config_toml((dir / "checkpoints" / "latest.pt").string()), to_toml(cfg));
+  EXPECT_EQ(tensor_int(load_tensors((dir / "checkpoints" / "latest.pt").string()).at("progress.iteration")), 3);
+
+  // Resume for two more iterations: the metrics continue at iteration 4.
+  ASSERT_EQ(run({"--resume", dir.string(), "--total-steps", "20480"}, log), 0) << slurp(log);
+  EXPECT_NE(slurp(log).find("resumed"), std::string::npos);
+  EXPECT_EQ(csv_rows(dir / "metrics.csv"), 5);
+  EXPECT_EQ(tensor_int(load_tensors((dir / "checkpoints" / "latest.pt").string()).at("progress.iteration")), 5);
+
+  // Refuses to overwrite a run, and resume refuses to change the run's config.
+  EXPECT_EQ(run({"--envs", "64", "--run-dir", dir.string()}, log), 1);
+  EXPECT_NE(slurp(log).find("already holds a run"), std::string::npos) << slurp(log);
+  EXPECT_EQ(run({"--resume", dir.string(), "--set", "ppo.lr=1"}, log), 1);
+  fs::remove_all(dir);
+  fs::remove(log);
+}
+
+TEST(OtterTrainCli, SigtermFinishesTheIterationAndCheckpoints) {
+  const fs::path dir = fresh_dir("sigterm"), log = dir.string() + ".log";
+  pid_t pid = spawn({"--envs", "256", "--total-steps", "1000000000", "--threads", "1", "--run-dir", dir.string()}, log);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (csv_rows(dir / "metrics.csv") < 2 && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  ASSERT_GE(csv_rows(dir / "metrics.csv"), 2) << slurp(log);
+  ::kill(pid, SIGTERM);
+  EXPECT_EQ(wait_exit(pid), 0) << slurp(log);
+  const std::string out = slurp(log);
+  EXPECT_NE(out.find("interrupted by SIGTERM"), std::string::npos) << out;
+  EXPECT_NE(out.find("--resume " + dir.string()), std::string::npos) << out;
+  const auto d = load_tensors((dir / "checkpoints" / "latest.pt").string());
+  EXPECT_EQ(tensor_int(d.at("progress.iteration")), csv_rows(dir / "metrics.csv"));
+  fs::remove_all(dir);
+  fs::remove(log);
+}
+
+TEST(OtterTrainCli, BadArgumentsGiveExitCode1AndAMessage) {
+  const fs::path dir = fresh_dir("bad"), log = dir.string() + ".log";
+  EXPECT_EQ(run({"--set", "ppo.no_such_key=1", "--run-dir", dir.string()}, log), 1);
+  EXPECT_NE(slurp(log).find("ppo.no_such_key"), std::string::npos) << slurp(log);
+  EXPECT_EQ(run({"--resume", dir.string()}, log), 1);
+  EXPECT_NE(slurp(log).find("cannot open checkpoint"), std::string::npos) << slurp(log);
+  fs::remove_all(dir);
+  fs::remove(log);
+}

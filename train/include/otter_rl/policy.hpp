@@ -1,0 +1,49 @@
+// Actor and critic networks of PPO for continuous actions (Huang et al. 2022, details 1.2, 2.1-2.4):
+// separate MLPs, orthogonal init (hidden gain sqrt(2), actor output 0.01, critic output 1, biases
+// 0), Gaussian policy N(mean(obs), exp(log_std)^2) with a state-independent log-std parameter.
+//
+// Shapes: obs (B, obs_dim) float32 (already normalised); mean (B, act_dim); value (B).
+// Parameter names (checkpoints): actor.<i>.weight/bias, critic.<i>.weight/bias, log_std.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <torch/torch.h>
+
+namespace otter::rl {
+
+struct NetSpec {
+  int obs_dim = 0, act_dim = 0;
+  std::vector<int> actor_hidden{64, 64}, critic_hidden{64, 64};
+  std::string activation = "tanh";  // "tanh" | "relu"
+  double log_std_init = -0.5;
+};
+
+class ActorCriticImpl : public torch::nn::Module {
+ public:
+  // Weights are drawn from a generator seeded with `init_seed` (no global RNG state is used).
+  ActorCriticImpl(const NetSpec& spec, std::uint64_t init_seed);
+  torch::Tensor action_mean(const torch::Tensor& obs);  // (B, act_dim)
+  torch::Tensor value(const torch::Tensor& obs);        // (B)
+  const NetSpec& spec() const { return spec_; }
+
+  torch::nn::Sequential actor{nullptr}, critic{nullptr};
+  torch::Tensor log_std;  // (act_dim)
+
+ private:
+  NetSpec spec_;
+};
+TORCH_MODULE(ActorCritic);
+
+// log N(a | mean, diag(exp(log_std))^2), summed over action dims. a, mean (B, A); log_std (A).
+torch::Tensor gaussian_log_prob(const torch::Tensor& a, const torch::Tensor& mean, const torch::Tensor& log_std);
+// Entropy of that Gaussian (same for every state): sum(0.5 + 0.5 log(2 pi) + log_std), 0-d.
+torch::Tensor gaussian_entropy(const torch::Tensor& log_std);
+
+// Fill `w` (rows x cols) with a (semi-)orthogonal matrix times gain (Saxe et al.), like
+// torch.nn.init.orthogonal_ but drawing from `gen`.
+void orthogonal_init(torch::Tensor& w, double gain, at::Generator& gen);
+
+}  // namespace otter::rl

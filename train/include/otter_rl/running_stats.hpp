@@ -1,0 +1,82 @@
+// Running statistics for PPO's observation normalisation and reward scaling (Huang et al. 2022,
+// "The 37 implementation details of PPO", details 5.4-5.7; same maths as gym's NormalizeObservation
+// and NormalizeReward). Statistics are float64; the normalised data the networks see are float32.
+#pragma once
+
+#include <cstdint>
+
+#include <torch/torch.h>
+
+#include "otter_rl/checkpoint.hpp"
+
+namespace otter::rl {
+
+// Mean and population variance of a stream of vectors, merged batch by batch with Chan et al.'s
+// parallel form of Welford's update. count starts at 1e-4 as in gym, so the first batch dominates.
+class RunningMeanStd {
+ public:
+  explicit RunningMeanStd(int dim = 1);
+  // batch: (B, dim) or (B) when dim == 1, any floating dtype. B >= 1.
+  void update(const torch::Tensor& batch);
+  int dim() const { return static_cast<int>(mean_.numel()); }
+  const torch::Tensor& mean() const { return mean_; }  // (dim) float64
+  const torch::Tensor& var() const { return var_; }    // (dim) float64
+  double count() const { return count_; }
+
+  void save(TensorDict& d, const std::string& prefix) const;  // prefix.{mean,var,count}
+  void load(const TensorDict& d, const std::string& prefix);
+
+ private:
+  torch::Tensor mean_, var_;
+  double count_ = 1e-4;
+};
+
+// Observation normaliser: y = clip((x - mean) / sqrt(var + 1e-8), -clip, clip), float32.
+// During training, update() is called on every raw observation batch before it is normalised;
+// in evaluation the statistics are frozen (just don't call update()).
+class ObsNormalizer {
+ public:
+  ObsNormalizer(int obs_dim, bool enabled, double clip);
+  void update(const torch::Tensor& raw);  // (B, obs_dim)
+  // out (B, obs_dim) float32, may alias nothing; raw (B, obs_dim) float32.
+  void normalize(const torch::Tensor& raw, torch::Tensor& out) const;
+  torch::Tensor normalize(const torch::Tensor& raw) const;
+  bool enabled() const { return enabled_; }
+  const RunningMeanStd& stats() const { return rms_; }
+
+  void save(TensorDict& d, const std::string& prefix) const { rms_.save(d, prefix); }
+  void load(const TensorDict& d, const std::string& prefix);
+
+ private:
+  void refresh();
+  RunningMeanStd rms_;
+  bool enabled_;
+  double clip_;
+  torch::Tensor mean_f_, inv_std_f_;  // float32 copies of the statistics used by normalize()
+};
+
+// Reward scaler: divides rewards by the running std of the per-env discounted return
+// R_t = gamma R_{t-1} + r_t (R reset to 0 after an episode ends), then clips to +-clip.
+// The mean is not subtracted (detail 5.6).
+class RewardScaler {
+ public:
+  RewardScaler(int num_envs, double gamma, bool enabled, double clip);
+  // reward, ended (terminated | truncated): num_envs each. out: num_envs float32 (may == reward).
+  void scale(const float* reward, const std::uint8_t* terminated, const std::uint8_t* truncated,
+             float* out);
+  bool enabled() const { return enabled_; }
+  const RunningMeanStd& stats() const { return rms_; }
+  void reset_returns() { returns_.zero_(); }  // after the env was reset (all episodes new)
+
+  void save(TensorDict& d, const std::string& prefix) const;  // prefix.{mean,var,count,returns}
+  void load(const TensorDict& d, const std::string& prefix);
+
+ private:
+  RunningMeanStd rms_;
+  torch::Tensor returns_;  // (num_envs) float64, running discounted return
+  double gamma_;
+  bool enabled_;
+  double clip_;
+};
+
+}  // namespace otter::rl

@@ -1,0 +1,120 @@
+#include "otter_rl/policy.hpp"
+
+#include <ATen/CPUGeneratorImpl.h>
+#include <ATen/Parallel.h>
+#include <Eigen/Core>
+
+#include <cmath>
+#include <stdexcept>
+
+namespace otter::rl {
+namespace {
+
+constexpr double kHalfLog2Pi = 0.91893853320467274178;  // 0.5 log(2 pi)
+
+// tanh with Eigen's vectorised rational approximation (error < 3e-7 against float64 tanh):
+// ATen 1.13's CPU tanh kernel is ~15x slower here, and tanh dominated the update's elementwise
+// work. Backward: dy/dx = 1 - y^2.
+torch::Tensor fast_tanh_forward(const torch::Tensor& x) {
+  auto xc = x.contiguous();
+  auto y = torch::empty_like(xc);
+  const float* in = xc.data_ptr<float>();
+  float* out = y.data_ptr<float>();
+  at::parallel_for(0, xc.numel(), 1 << 15, [&](std::int64_t b, std::int64_t e) {
+    Eigen::Map<Eigen::ArrayXf>(out + b, e - b) = Eigen::Map<const Eigen::ArrayXf>(in + b, e - b).tanh();
+  });
+  return y;
+}
+
+// grad * (1 - y^2) in one pass (ATen 1.13's tanh_backward is 8x slower than a multiply here).
+torch::Tensor fast_tanh_backward(const torch::Tensor& grad, const torch::Tensor& y) {
+  auto g = grad.contiguous();
+  auto out = torch::empty_like(y);
+  const float* pg = g.data_ptr<float>();
+  const float* py = y.data_ptr<float>();
+  float* po = out.data_ptr<float>();
+  at::parallel_for(0, y.numel(), 1 << 15, [&](std::int64_t b, std::int64_t e) {
+    auto Y = Eigen::Map<const Eigen::ArrayXf>(py + b, e - b);
+    Eigen::Map<Eigen::ArrayXf>(po + b, e - b) = Eigen::Map<const Eigen::ArrayXf>(pg + b, e - b) * (1.0f - Y * Y);
+  });
+  return out;
+}
+
+struct FastTanhFn : torch::autograd::Function<FastTanhFn> {
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x) {
+    auto y = fast_tanh_forward(x);
+    ctx->save_for_backward({y});
+    return y;
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grad) {
+    return {fast_tanh_backward(grad[0], ctx->get_saved_variables()[0])};
+  }
+};
+
+struct FastTanhImpl : torch::nn::Module {
+  torch::Tensor forward(const torch::Tensor& x) {
+    if (x.scalar_type() != torch::kFloat32) return torch::tanh(x);
+    if (!torch::GradMode::is_enabled()) return fast_tanh_forward(x);
+    return FastTanhFn::apply(x);
+  }
+};
+TORCH_MODULE(FastTanh);
+
+torch::nn::Sequential make_mlp(int in, const std::vector<int>& hidden, int out, const std::string& act,
+                               double out_gain, at::Generator& gen) {
+  if (act != "tanh" && act != "relu")
+    throw std::invalid_argument("ppo.activation must be \"tanh\" or \"relu\", got \"" + act + "\"");
+  torch::nn::Sequential seq;
+  auto add_linear = [&](int i, int o, double gain) {
+    torch::nn::Linear lin(i, o);
+    torch::NoGradGuard ng;
+    orthogonal_init(lin->weight, gain, gen);
+    lin->bias.zero_();
+    seq->push_back(lin);
+  };
+  int prev = in;
+  for (int h : hidden) {
+    if (h <= 0) throw std::invalid_argument("hidden layer sizes must be > 0");
+    add_linear(prev, h, std::sqrt(2.0));
+    if (act == "tanh") seq->push_back(FastTanh());
+    else seq->push_back(torch::nn::ReLU());
+    prev = h;
+  }
+  add_linear(prev, out, out_gain);
+  return seq;
+}
+
+}  // namespace
+
+void orthogonal_init(torch::Tensor& w, double gain, at::Generator& gen) {
+  const auto rows = w.size(0), cols = w.numel() / rows;
+  auto flat = at::normal(0.0, 1.0, {rows, cols}, gen, torch::kFloat64);
+  if (rows < cols) flat = flat.t();
+  auto [q, r] = torch::linalg_qr(flat);
+  q = q * torch::sign(torch::diagonal(r, 0));  // make the decomposition unique
+  if (rows < cols) q = q.t();
+  w.copy_((q * gain).reshape(w.sizes()));
+}
+
+ActorCriticImpl::ActorCriticImpl(const NetSpec& spec, std::uint64_t init_seed) : spec_(spec) {
+  if (spec.obs_dim <= 0 || spec.act_dim <= 0) throw std::invalid_argument("obs_dim and act_dim must be > 0");
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(init_seed);
+  actor = register_module("actor", make_mlp(spec.obs_dim, spec.actor_hidden, spec.act_dim, spec.activation, 0.01, gen));
+  critic = register_module("critic", make_mlp(spec.obs_dim, spec.critic_hidden, 1, spec.activation, 1.0, gen));
+  log_std = register_parameter("log_std", torch::full({spec.act_dim}, spec.log_std_init, torch::kFloat32));
+}
+
+torch::Tensor ActorCriticImpl::action_mean(const torch::Tensor& obs) { return actor->forward(obs); }
+torch::Tensor ActorCriticImpl::value(const torch::Tensor& obs) { return critic->forward(obs).squeeze(-1); }
+
+torch::Tensor gaussian_log_prob(const torch::Tensor& a, const torch::Tensor& mean, const torch::Tensor& log_std) {
+  auto z = (a - mean) * torch::exp(-log_std);
+  return (-0.5 * z * z).sum(-1) - (log_std.sum() + kHalfLog2Pi * static_cast<double>(log_std.numel()));
+}
+
+torch::Tensor gaussian_entropy(const torch::Tensor& log_std) {
+  return (log_std + (0.5 + kHalfLog2Pi)).sum();
+}
+
+}  // namespace otter::rl

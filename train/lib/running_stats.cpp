@@ -1,0 +1,110 @@
+#include "otter_rl/running_stats.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace otter::rl {
+
+constexpr double kEps = 1e-8;
+
+RunningMeanStd::RunningMeanStd(int dim)
+    : mean_(torch::zeros({dim}, torch::kFloat64)), var_(torch::ones({dim}, torch::kFloat64)) {}
+
+void RunningMeanStd::update(const torch::Tensor& batch) {
+  auto b = batch.to(torch::kFloat64).reshape({-1, dim()});
+  const double n = static_cast<double>(b.size(0));
+  if (n == 0) return;
+  auto bm = b.mean(0);
+  auto bv = b.var(0, /*unbiased=*/false);
+  // Chan et al.: merge (mean_, var_, count_) with (bm, bv, n).
+  const double tot = count_ + n;
+  auto delta = bm - mean_;
+  auto m2 = var_ * count_ + bv * n + delta * delta * (count_ * n / tot);
+  mean_ = mean_ + delta * (n / tot);
+  var_ = m2 / tot;
+  count_ = tot;
+}
+
+void RunningMeanStd::save(TensorDict& d, const std::string& prefix) const {
+  d[prefix + ".mean"] = mean_.clone();
+  d[prefix + ".var"] = var_.clone();
+  d[prefix + ".count"] = torch::tensor(count_, torch::kFloat64);
+}
+
+void RunningMeanStd::load(const TensorDict& d, const std::string& prefix) {
+  mean_ = d.at(prefix + ".mean").to(torch::kFloat64).clone();
+  var_ = d.at(prefix + ".var").to(torch::kFloat64).clone();
+  count_ = d.at(prefix + ".count").item<double>();
+}
+
+ObsNormalizer::ObsNormalizer(int obs_dim, bool enabled, double clip)
+    : rms_(obs_dim), enabled_(enabled), clip_(clip) {
+  refresh();
+}
+
+void ObsNormalizer::refresh() {
+  mean_f_ = rms_.mean().to(torch::kFloat32);
+  inv_std_f_ = (rms_.var() + kEps).rsqrt().to(torch::kFloat32);
+}
+
+void ObsNormalizer::update(const torch::Tensor& raw) {
+  if (!enabled_) return;
+  rms_.update(raw);
+  refresh();
+}
+
+void ObsNormalizer::normalize(const torch::Tensor& raw, torch::Tensor& out) const {
+  if (!enabled_) {
+    out.copy_(raw);
+    return;
+  }
+  torch::sub_out(out, raw, mean_f_);
+  out.mul_(inv_std_f_).clamp_(-clip_, clip_);
+}
+
+torch::Tensor ObsNormalizer::normalize(const torch::Tensor& raw) const {
+  auto out = torch::empty_like(raw, torch::kFloat32);
+  normalize(raw, out);
+  return out;
+}
+
+void ObsNormalizer::load(const TensorDict& d, const std::string& prefix) {
+  rms_.load(d, prefix);
+  refresh();
+}
+
+RewardScaler::RewardScaler(int num_envs, double gamma, bool enabled, double clip)
+    : rms_(1), returns_(torch::zeros({num_envs}, torch::kFloat64)), gamma_(gamma), enabled_(enabled), clip_(clip) {}
+
+void RewardScaler::scale(const float* reward, const std::uint8_t* terminated, const std::uint8_t* truncated,
+                         float* out) {
+  const int n = static_cast<int>(returns_.numel());
+  if (!enabled_) {
+    if (out != reward) std::copy(reward, reward + n, out);
+    return;
+  }
+  double* R = returns_.data_ptr<double>();
+  for (int i = 0; i < n; ++i) R[i] = R[i] * gamma_ + reward[i];
+  rms_.update(returns_);
+  const double inv = 1.0 / std::sqrt(rms_.var().item<double>() + kEps);
+  for (int i = 0; i < n; ++i) {
+    out[i] = static_cast<float>(std::clamp(reward[i] * inv, -clip_, clip_));
+    if (terminated[i] | truncated[i]) R[i] = 0.0;  // the env has already started a new episode
+  }
+}
+
+void RewardScaler::save(TensorDict& d, const std::string& prefix) const {
+  rms_.save(d, prefix);
+  d[prefix + ".returns"] = returns_.clone();
+}
+
+void RewardScaler::load(const TensorDict& d, const std::string& prefix) {
+  rms_.load(d, prefix);
+  auto r = d.at(prefix + ".returns").to(torch::kFloat64);
+  if (r.numel() != returns_.numel())
+    throw CheckpointError("tensor '" + prefix + ".returns' has " + std::to_string(r.numel()) +
+                          " envs, this run has " + std::to_string(returns_.numel()));
+  returns_.copy_(r);
+}
+
+}  // namespace otter::rl

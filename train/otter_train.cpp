@@ -1,0 +1,274 @@
+// otter_train: train a docking controller with PPO (issue 4).
+//
+//   otter_train --envs 4096                      # case 3, measured current, project defaults
+//   otter_train --config configs/case2.toml --set ppo.lr=1e-4 --minutes 30 --seed 3
+//   otter_train --resume runs/20240101-120000    # continue exactly where it stopped
+//
+// A run directory holds config.toml (the resolved config), metrics.csv (one row per iteration,
+// see otter_rl::metrics_csv_header) and checkpoints/: latest.pt (every train.checkpoint_every
+// iterations, at the end and on SIGINT/SIGTERM) and iter_<N>.pt (every 10th of those, and the last).
+// Exit status: 0 finished or interrupted (checkpoint written), 1 bad usage/config, 2 non-finite
+// training (the last good checkpoint is kept), 3 other errors.
+//
+// THREADS (--threads K, default all cores), measured with bench_ppo at 4096 envs x 64 steps,
+// 64x64 tanh nets, on the 2-vCPU dev VM while it was otherwise idle:
+//   LibTorch intra-op OpenMP, 1 thread:       update 1.13 s, rollout inference 0.12 s
+//   LibTorch intra-op OpenMP, 2 threads:      update 1.37 s, rollout 3-4 s (sleeping OpenMP threads
+//                                             take 0.1-1.3 ms to wake on this VM, ~40 regions/step)
+//   intra-op 1 + 2 data-parallel workers:     update 0.60 s, rollout 0.09 s (WorkerPool, spinning)
+//   env OpenMP threads 1 vs 2 (with workers): 6 ms vs 5-190 ms per iteration (the 2nd OpenMP thread
+//                                             competes with the spinning worker)
+// => every LibTorch op single-threaded, K learner workers, env on 1 thread: iterate() 0.70 s
+//    = ~370k env steps/s end-to-end with K = 2 (217k with K = 1) when the machine is quiet.
+#include <unistd.h>
+
+#include <CLI/CLI.hpp>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <ctime>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "otter/config.hpp"
+#include "otter/docking_env.hpp"
+#include "otter_rl/checkpoint.hpp"
+#include "otter_rl/threads.hpp"
+#include "otter_rl/trainer.hpp"
+
+namespace fs = std::filesystem;
+using namespace otter;
+using namespace otter::rl;
+
+namespace {
+
+std::atomic<int> g_signal{0};
+
+extern "C" void on_signal(int sig) {
+  g_signal = sig;
+  // A second Ctrl-C kills at once.
+  std::signal(sig, SIG_DFL);
+}
+
+std::string timestamp() {
+  std::time_t t = std::time(nullptr);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y%m%d-%H%M%S", std::localtime(&t));
+  return buf;
+}
+
+std::string human(double v) {
+  char buf[32];
+  if (std::fabs(v) >= 1e9) std::snprintf(buf, sizeof buf, "%.2fG", v / 1e9);
+  else if (std::fabs(v) >= 1e6) std::snprintf(buf, sizeof buf, "%.2fM", v / 1e6);
+  else if (std::fabs(v) >= 1e3) std::snprintf(buf, sizeof buf, "%.1fk", v / 1e3);
+  else std::snprintf(buf, sizeof buf, "%.0f", v);
+  return buf;
+}
+
+std::string clock_str(double s) {
+  if (!std::isfinite(s) || s < 0) return "--:--";
+  const long t = std::lround(s);
+  char buf[32];
+  if (t >= 3600) std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
+  else std::snprintf(buf, sizeof buf, "%02ld:%02ld", t / 60, t % 60);
+  return buf;
+}
+
+std::string iteration_line(const IterationMetrics& m) {
+  char buf[256];
+  auto opt = [](double v, const char* f) {
+    if (std::isnan(v)) return std::string("-");
+    char b[32];
+    std::snprintf(b, sizeof b, f, v);
+    return std::string(b);
+  };
+  std::snprintf(buf, sizeof buf, "it %5ld | %8s steps | %6s sps | ret %8s | success %6s (%ld ep) | len %6s | kl %.4f | ev %5.2f | %s",
+                static_cast<long>(m.iteration), human(static_cast<double>(m.global_step)).c_str(), human(m.sps).c_str(),
+                opt(m.mean_return, "%.1f").c_str(), opt(100 * m.success_rate, "%.1f%%").c_str(),
+                static_cast<long>(m.episodes), opt(m.mean_length, "%.0f").c_str(), m.update.approx_kl,
+                m.update.explained_variance, clock_str(m.wall_s).c_str());
+  return buf;
+}
+
+// Keep the rows of iterations <= last (a resumed run rewrites what came after its checkpoint).
+void rewrite_metrics(const fs::path& path, std::int64_t last) {
+  std::vector<std::string> keep;
+  std::ifstream in(path);
+  std::string line;
+  bool header = true;
+  while (std::getline(in, line)) {
+    if (header) {
+      header = false;
+      continue;
+    }
+    if (!line.empty() && std::stoll(line.substr(0, line.find(','))) <= last) keep.push_back(line);
+  }
+  std::string out = metrics_csv_header() + "\n";
+  for (const auto& l : keep) out += l + "\n";
+  write_file_atomic(path.string(), out);
+}
+
+struct Options {
+  int envs = -1;
+  std::vector<std::string> configs, sets;
+  std::int64_t total_steps = -1;
+  double minutes = -1;
+  std::int64_t seed = -1;
+  int threads = -1;
+  std::string run_dir, resume;
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Train an Otter docking controller with PPO (LibTorch, CPU)."};
+  Options o;
+  app.add_option("--envs", o.envs, "number of parallel envs (default: train.envs = 4096)")->check(CLI::PositiveNumber);
+  app.add_option("--config", o.configs, "TOML config file (repeatable, merged in order), e.g. configs/case2.toml");
+  app.add_option("--set", o.sets, "override one key, TOML value syntax: --set ppo.lr=1e-4 (repeatable)");
+  app.add_option("--total-steps", o.total_steps, "stop after this many env steps (train.total_steps)")->check(CLI::PositiveNumber);
+  app.add_option("--minutes", o.minutes, "stop after this many minutes of wall time of this process (train.minutes)")->check(CLI::NonNegativeNumber);
+  app.add_option("--seed", o.seed, "run seed (train.seed)")->check(CLI::NonNegativeNumber);
+  app.add_option("--threads", o.threads, "learner worker threads (train.threads; 0 = all cores)")->check(CLI::NonNegativeNumber);
+  app.add_option("--run-dir", o.run_dir, "run directory (default runs/<timestamp>)");
+  app.add_option("--resume", o.resume, "continue the run in this directory from checkpoints/latest.pt");
+  CLI11_PARSE(app, argc, argv);
+
+  RunConfig cfg;
+  fs::path run_dir;
+  std::string resume_from;
+  try {
+    if (!o.resume.empty()) {
+      if (!o.configs.empty() || !o.sets.empty() || o.seed >= 0 || !o.run_dir.empty())
+        throw ConfigError("--resume continues a run with its own config: --config, --set, --seed and --run-dir are not allowed");
+      run_dir = o.resume;
+      resume_from = (run_dir / "checkpoints" / "latest.pt").string();
+      cfg = parse_run_config(checkpoint_config_toml(resume_from), resume_from);
+      if (o.envs > 0 && o.envs != cfg.train.envs)
+        throw ConfigError("--envs " + std::to_string(o.envs) + " differs from the run's train.envs = " + std::to_string(cfg.train.envs));
+    } else {
+      if (!o.configs.empty()) cfg = load_run_config_files(o.configs);
+      for (const auto& s : o.sets) apply_override(cfg, s);
+      if (o.envs > 0) cfg.train.envs = o.envs;
+      if (o.seed >= 0) cfg.train.seed = static_cast<std::uint64_t>(o.seed);
+      run_dir = o.run_dir.empty() ? fs::path("runs") / timestamp() : fs::path(o.run_dir);
+      if (fs::exists(run_dir / "checkpoints" / "latest.pt"))
+        throw ConfigError("run directory " + run_dir.string() + " already holds a run; use --resume " + run_dir.string() +
+                          " or another --run-dir");
+    }
+    // Stop criteria and threads may change on resume (note: total_steps also sets the LR schedule).
+    if (o.total_steps > 0) cfg.train.total_steps = o.total_steps;
+    if (o.minutes >= 0) cfg.train.minutes = o.minutes;
+    if (o.threads >= 0) cfg.train.threads = o.threads;
+    validate(cfg);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "otter_train: %s\n", e.what());
+    return 1;
+  }
+
+  try {
+    const int threads = configure_threads(cfg.train.threads);
+    fs::create_directories(run_dir / "checkpoints");
+    // The env steps on 1 OpenMP thread: it costs ~7 ms of a ~0.7 s iteration at 4096 envs, and a
+    // second OpenMP thread would fight the learner's spinning worker (see THREADS below).
+    DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, 1);
+    Trainer tr(cfg, env);
+    const fs::path latest = run_dir / "checkpoints" / "latest.pt", metrics = run_dir / "metrics.csv";
+    if (!resume_from.empty()) {
+      const bool exact = tr.load_checkpoint(resume_from);
+      std::fprintf(stderr, "resumed %s at iteration %ld (%s steps)%s\n", resume_from.c_str(), static_cast<long>(tr.iteration()),
+                   human(static_cast<double>(tr.global_step())).c_str(),
+                   exact ? "" : "; the env has no state snapshot, so its episodes restart (not bit-identical to an uninterrupted run)");
+      rewrite_metrics(metrics, tr.iteration());
+    } else {
+      write_file_atomic(metrics.string(), metrics_csv_header() + "\n");
+    }
+    write_file_atomic((run_dir / "config.toml").string(), to_toml(cfg));
+    std::fprintf(stderr, "otter_train: task %s, %d envs x %d steps per iteration, %s steps planned%s, seed %lu, %s\n  run dir %s\n",
+                 cfg.task.name.c_str(), cfg.train.envs, cfg.ppo.steps_per_env,
+                 human(static_cast<double>(cfg.train.total_steps)).c_str(),
+                 cfg.train.minutes > 0 ? (" or " + std::to_string(cfg.train.minutes) + " min").c_str() : "",
+                 static_cast<unsigned long>(cfg.train.seed),
+                 ("learner workers " + std::to_string(threads) + ", env threads 1, " + thread_info()).c_str(),
+                 run_dir.string().c_str());
+
+    std::signal(SIGINT, on_signal);
+    std::signal(SIGTERM, on_signal);
+    const bool tty = ::isatty(STDERR_FILENO);
+    std::ofstream csv(metrics, std::ios::app);
+    const auto t_start = std::chrono::steady_clock::now();
+    const std::int64_t step0 = tr.global_step();
+    const int every = std::max(1, cfg.train.checkpoint_every);
+    std::int64_t last_saved = tr.iteration();
+    auto save = [&](bool permanent) {
+      const std::string bytes = encode_tensors(tr.state_dict());
+      write_file_atomic(latest.string(), bytes);
+      if (permanent) {
+        char name[32];
+        std::snprintf(name, sizeof name, "iter_%06ld.pt", static_cast<long>(tr.iteration()));
+        write_file_atomic((run_dir / "checkpoints" / name).string(), bytes);
+      }
+      last_saved = tr.iteration();
+    };
+    std::string stop_reason = "reached train.total_steps";
+    while (true) {
+      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+      if (tr.finished()) break;
+      if (cfg.train.minutes > 0 && elapsed >= 60 * cfg.train.minutes) {
+        stop_reason = "reached train.minutes";
+        break;
+      }
+      if (g_signal) {
+        stop_reason = g_signal == SIGINT ? "interrupted by SIGINT" : "interrupted by SIGTERM";
+        break;
+      }
+      IterationMetrics m;
+      try {
+        m = tr.iterate();
+      } catch (const NonFiniteError& e) {
+        if (tty) std::fputs("\n", stderr);
+        std::fprintf(stderr, "otter_train: stopping, %s\n  last good checkpoint: %s (iteration %ld)\n", e.what(),
+                     latest.string().c_str(), static_cast<long>(last_saved));
+        return 2;
+      }
+      csv << metrics_csv_row(m) << '\n' << std::flush;
+      const double run_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+      if (tty) std::fputs("\r\033[K", stderr);
+      if (m.iteration % std::max(1, cfg.train.log_every) == 0) std::fprintf(stderr, "%s\n", iteration_line(m).c_str());
+      if (tr.iteration() % every == 0) save(tr.iteration() % (10 * every) == 0);
+      if (tty) {
+        // Progress bar with ETA (steps at this process's mean speed, or the time budget).
+        const double frac_steps = static_cast<double>(tr.global_step()) / static_cast<double>(cfg.train.total_steps);
+        const double speed = static_cast<double>(tr.global_step() - step0) / std::max(run_s, 1e-9);
+        double eta = static_cast<double>(cfg.train.total_steps - tr.global_step()) / std::max(speed, 1e-9);
+        double frac = frac_steps;
+        if (cfg.train.minutes > 0) {
+          const double left = 60 * cfg.train.minutes - run_s;
+          if (left < eta) eta = left, frac = std::max(frac, run_s / (60 * cfg.train.minutes));
+        }
+        frac = std::min(1.0, std::max(0.0, frac));
+        const int width = 30, fill = static_cast<int>(frac * width);
+        std::fprintf(stderr, "[%s%s] %5.1f%% %s/%s steps, %s sps, ETA %s", std::string(fill, '#').c_str(),
+                     std::string(width - fill, '.').c_str(), 100 * frac, human(static_cast<double>(tr.global_step())).c_str(),
+                     human(static_cast<double>(cfg.train.total_steps)).c_str(), human(speed).c_str(), clock_str(eta).c_str());
+      }
+    }
+    if (tty) std::fputs("\r\033[K", stderr);
+    if (last_saved != tr.iteration() || tr.iteration() == 0 || g_signal) save(true);
+    std::fprintf(stderr, "otter_train: %s at iteration %ld (%s steps); checkpoint %s\n", stop_reason.c_str(),
+                 static_cast<long>(tr.iteration()), human(static_cast<double>(tr.global_step())).c_str(), latest.string().c_str());
+    if (g_signal) std::fprintf(stderr, "  continue with: otter_train --resume %s\n", run_dir.string().c_str());
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "\notter_train: %s\n", e.what());
+    return 3;
+  }
+}
