@@ -40,8 +40,6 @@ class CheckpointPolicy final : public otter::eval::Policy {
   bool stochastic_ = false;
   std::optional<DeterministicPolicy> det_;
   // Stochastic mode only.
-  ActorCritic model_{nullptr};
-  std::unique_ptr<ObsNormalizer> norm_;
   torch::Tensor std_;  // exp(log_std), (act_dim) float32
 };
 
