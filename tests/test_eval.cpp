@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "otter/eval.hpp"
+#include "test_util.hpp"
 
 using namespace otter;
 using namespace otter::eval;
@@ -49,19 +50,8 @@ std::string error_of(const std::function<void()>& f) {
   return "";
 }
 
-fs::path temp_dir(const std::string& name) {
-  auto d = fs::temp_directory_path() / ("otter_eval_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+fs::path temp_dir(const std::string& name) { return otter::test_util::fresh_temp_dir("otter_eval", name); }
+using otter::test_util::slurp;
 
 std::vector<std::vector<std::string>> read_csv(const fs::path& p) {
   std::vector<std::vector<std::string>> rows;

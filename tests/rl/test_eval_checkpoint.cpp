@@ -17,6 +17,7 @@
 
 #include "otter/docking_env.hpp"
 #include "otter/eval.hpp"
+#include "test_util.hpp"
 #include "otter/rng.hpp"
 #include "otter_rl/eval_policy.hpp"
 #include "otter_rl/threads.hpp"
@@ -28,19 +29,8 @@ namespace fs = std::filesystem;
 
 namespace {
 
-fs::path temp_dir(const std::string& name) {
-  auto d = fs::temp_directory_path() / ("otter_evalck_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
-
-std::string slurp(const fs::path& p) {
-  std::ifstream f(p);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
-}
+fs::path temp_dir(const std::string& name) { return otter::test_util::fresh_temp_dir("otter_evalck", name); }
+using otter::test_util::slurp;
 
 int count_lines(const std::string& s) {
   int n = 0;
