@@ -2,6 +2,11 @@
 // termination, autoreset, sensor noise, observations) for N x threads, case 3 (measured current,
 // DVL noise on). items/s = env-steps per second.
 //
+//   BM_EnvStep     the structure-of-arrays DockingEnv
+//   BM_EnvStepAoS  the same step written per vessel, one env at a time, scalar (aos_env.hpp): the
+//                  baseline the SoA path must beat. threads = 2 is a plain `omp parallel for` over
+//                  envs (and, as DockingEnv, one thread below 128 envs a thread).
+//
 //   ./bench_env --benchmark_filter='N:4096/' --benchmark_repetitions=3
 //
 // Actions: a pool of counter-based random actions in [-1, 1] (rng.hpp, purpose kPolicy), cycled.
@@ -9,6 +14,7 @@
 
 #include <vector>
 
+#include "aos_env.hpp"
 #include "bench_common.hpp"
 #include "otter/docking_env.hpp"
 
@@ -19,9 +25,11 @@ namespace {
 constexpr int kPool = 4;  // rows of actions, cycled (a policy's fresh output is in cache)
 constexpr std::uint64_t kSeed = 12345;
 
-void BM_EnvStep(benchmark::State& state) {
+// One env type's step at N envs x threads; Env(config, n, seed, threads) as DockingEnv.
+template <class Env>
+void step_env(benchmark::State& state) {
   const int n = static_cast<int>(state.range(0)), threads = static_cast<int>(state.range(1));
-  DockingEnv env(bench::case3_config(), n, kSeed, threads);
+  Env env(bench::case3_config(), n, kSeed, threads);
   const auto pool = bench::action_pool(n, kPool, kSeed);
   std::int64_t it = 0, episodes = 0;
   for (auto _ : state) {
@@ -37,9 +45,16 @@ void BM_EnvStep(benchmark::State& state) {
   state.counters["episodes/step"] = static_cast<double>(episodes) / static_cast<double>(state.iterations());
 }
 
+void BM_EnvStep(benchmark::State& state) { step_env<DockingEnv>(state); }
+void BM_EnvStepAoS(benchmark::State& state) { step_env<bench::AosDockingEnv>(state); }
+
 }  // namespace
 
 BENCHMARK(BM_EnvStep)
+    ->ArgNames({"N", "threads"})
+    ->ArgsProduct({{1, 64, 1024, 4096, 16384}, {1, 2}})
+    ->UseRealTime();
+BENCHMARK(BM_EnvStepAoS)
     ->ArgNames({"N", "threads"})
     ->ArgsProduct({{1, 64, 1024, 4096, 16384}, {1, 2}})
     ->UseRealTime();

@@ -1,9 +1,14 @@
 // Throughput of the learner's parts at the default size (4096 envs x 64 steps, 64x64 tanh nets):
+//   BM_Inference/W     policy mean + value of 4096 observations (one rollout step's forward
+//                      passes), data-parallel over W workers as in the rollout
+//   BM_GAE             GAE with truncation bootstrap over the 64 x 4096 batch
+//   BM_Epoch/W         one PPO epoch (4 minibatches of 65536), W update workers
+//   BM_Update/W        one whole PPO update (4 epochs x 4 minibatches of 65536), W update workers
 //   BM_Rollout/W       Trainer rollout + GAE with a zero-cost env (inference overhead), W workers
-//   BM_Update/W        one PPO update (4 epochs x 4 minibatches of 65536), W update workers
 //   BM_Iteration/W/E   a whole Trainer::iterate() on the real DockingEnv (case 3 DVL defaults),
 //                      W update workers, E env OpenMP threads
-// items_per_second = env steps per second. Run: bench_ppo --benchmark_min_time=1
+// items_per_second = env steps per second (BM_Inference: observations per second; BM_Epoch:
+// samples per second of one pass). Run: bench_ppo --benchmark_min_time=1
 #include <benchmark/benchmark.h>
 
 #include <ATen/CPUGeneratorImpl.h>
@@ -77,21 +82,75 @@ void BM_Rollout(benchmark::State& st) {
   st.SetItemsProcessed(st.iterations() * kEnvs * cfg.ppo.steps_per_env);
 }
 
-void BM_Update(benchmark::State& st) {
-  configure_threads(static_cast<int>(st.range(0)));
-  RunConfig cfg = bench_config();
-  const int T = cfg.ppo.steps_per_env;
-  NetSpec spec;
+NetSpec default_spec() {
+  NetSpec spec;  // the default network of PPOConfig (64x64 tanh)
+  const PPOConfig p;
   spec.obs_dim = kObs;
   spec.act_dim = kAct;
-  ActorCritic model(spec, 1);
-  PPOUpdater upd(model, cfg.ppo, static_cast<int>(st.range(0)));
+  spec.actor_hidden = p.actor_hidden;
+  spec.critic_hidden = p.critic_hidden;
+  spec.activation = p.activation;
+  spec.log_std_init = p.log_std_init;
+  return spec;
+}
+
+// A filled rollout buffer of the default size.
+RolloutBuffer random_buffer(int T) {
   RolloutBuffer b(T, kEnvs, kObs, kAct);
   b.obs.normal_();
   b.actions.normal_();
   b.logprobs.fill_(-1.5);
+  b.values.normal_();
+  b.rewards.normal_();
+  b.final_values.normal_();
+  b.terminated.copy_(torch::rand({T, kEnvs}) < 0.002);
+  b.truncated.copy_(torch::rand({T, kEnvs}) < 0.001);
   b.advantages.normal_();
   b.returns.normal_();
+  return b;
+}
+
+void BM_Inference(benchmark::State& st) {
+  const int W = static_cast<int>(st.range(0));
+  configure_threads(W);
+  const PPOConfig p;
+  ActorCritic model(default_spec(), 1);
+  PPOUpdater upd(model, p, W);
+  torch::NoGradGuard ng;
+  const torch::Tensor obs = torch::randn({kEnvs, kObs}), mean = torch::empty({kEnvs, kAct}),
+                      value = torch::empty({kEnvs});
+  for (auto _ : st) {
+    upd.for_each_worker([&](int w, ActorCritic& net) {
+      torch::NoGradGuard ng_w;
+      const std::int64_t r0 = std::int64_t{kEnvs} * w / W, len = std::int64_t{kEnvs} * (w + 1) / W - r0;
+      mean.narrow(0, r0, len).copy_(net->action_mean(obs.narrow(0, r0, len)));
+      value.narrow(0, r0, len).copy_(net->value(obs.narrow(0, r0, len)));
+    });
+    benchmark::DoNotOptimize(mean.data_ptr<float>());
+  }
+  st.SetItemsProcessed(st.iterations() * kEnvs);
+}
+
+void BM_GAE(benchmark::State& st) {
+  configure_threads(1);
+  const PPOConfig p;
+  RolloutBuffer b = random_buffer(p.steps_per_env);
+  for (auto _ : st) {
+    compute_gae(b, p.gamma, p.gae_lambda, true);
+    benchmark::DoNotOptimize(b.advantages.data_ptr<float>());
+  }
+  st.SetItemsProcessed(st.iterations() * kEnvs * p.steps_per_env);
+}
+
+// range(0) = update workers; `epochs` passes of the default minibatches.
+void run_update(benchmark::State& st, int epochs) {
+  configure_threads(static_cast<int>(st.range(0)));
+  RunConfig cfg = bench_config();
+  cfg.ppo.epochs = epochs;
+  const int T = cfg.ppo.steps_per_env;
+  ActorCritic model(default_spec(), 1);
+  PPOUpdater upd(model, cfg.ppo, static_cast<int>(st.range(0)));
+  RolloutBuffer b = random_buffer(T);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(1);
   for (auto _ : st) {
     auto s = upd.update(b, 3e-4, gen);
@@ -99,6 +158,8 @@ void BM_Update(benchmark::State& st) {
   }
   st.SetItemsProcessed(st.iterations() * kEnvs * T);
 }
+void BM_Epoch(benchmark::State& st) { run_update(st, 1); }
+void BM_Update(benchmark::State& st) { run_update(st, PPOConfig{}.epochs); }
 
 // range(0) = update workers (train.threads), range(1) = env OpenMP threads.
 void BM_Iteration(benchmark::State& st) {
@@ -107,13 +168,15 @@ void BM_Iteration(benchmark::State& st) {
   cfg.train.threads = static_cast<int>(st.range(0));
   DockingEnv env(cfg.task, kEnvs, 1, static_cast<int>(st.range(1)));
   Trainer tr(cfg, env);
-  double env_s = 0, roll_s = 0, upd_s = 0;
+  double env_s = 0, inf_s = 0, gae_s = 0, roll_s = 0, upd_s = 0;
   for (auto _ : st) {
     auto m = tr.iterate();
-    env_s += m.env_s, roll_s += m.rollout_s, upd_s += m.update_s;
+    env_s += m.env_s, inf_s += m.inference_s, gae_s += m.gae_s, roll_s += m.rollout_s, upd_s += m.update_s;
   }
   const double n = static_cast<double>(st.iterations());
   st.counters["env_s"] = env_s / n;
+  st.counters["inference_s"] = inf_s / n;
+  st.counters["gae_s"] = gae_s / n;
   st.counters["rollout_s"] = roll_s / n;
   st.counters["update_s"] = upd_s / n;
   st.SetItemsProcessed(st.iterations() * kEnvs * cfg.ppo.steps_per_env);
@@ -121,6 +184,9 @@ void BM_Iteration(benchmark::State& st) {
 
 }  // namespace
 
+BENCHMARK(BM_Inference)->Arg(1)->Arg(2)->UseRealTime();
+BENCHMARK(BM_GAE)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_Epoch)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_Rollout)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseManualTime();
 BENCHMARK(BM_Update)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_Iteration)->Args({1, 1})->Args({2, 1})->Args({2, 2})->Unit(benchmark::kMillisecond)->UseRealTime();

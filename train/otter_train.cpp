@@ -177,9 +177,8 @@ int main(int argc, char** argv) {
   try {
     const int threads = configure_threads(cfg.train.threads);
     fs::create_directories(run_dir / "checkpoints");
-    // The env steps on 1 OpenMP thread: it costs ~7 ms of a ~0.7 s iteration at 4096 envs, and a
-    // second OpenMP thread would fight the learner's spinning worker (see THREADS below).
-    DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, 1);
+    // The env steps on 1 OpenMP thread (kTrainingEnvThreads; see THREADS above).
+    DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, kTrainingEnvThreads);
     Trainer tr(cfg, env);
     const fs::path latest = run_dir / "checkpoints" / "latest.pt", metrics = run_dir / "metrics.csv";
     if (!resume_from.empty()) {
@@ -197,7 +196,7 @@ int main(int argc, char** argv) {
                  human(static_cast<double>(cfg.train.total_steps)).c_str(),
                  cfg.train.minutes > 0 ? (" or " + std::to_string(cfg.train.minutes) + " min").c_str() : "",
                  static_cast<unsigned long>(cfg.train.seed),
-                 ("learner workers " + std::to_string(threads) + ", env threads 1, " + thread_info()).c_str(),
+                 ("learner workers " + std::to_string(threads) + ", env threads " + std::to_string(kTrainingEnvThreads) + ", " + thread_info()).c_str(),
                  run_dir.string().c_str());
 
     std::signal(SIGINT, on_signal);

@@ -91,7 +91,7 @@ std::uint64_t mix_seed(std::uint64_t seed, std::uint64_t stream, std::uint64_t c
 std::string metrics_csv_header() {
   return "iteration,global_step,wall_s,sps,rollout_s,env_s,update_s,episodes,mean_return,success_rate,"
          "mean_length,action_std,lr,approx_kl,clip_frac,pg_loss,v_loss,entropy,grad_norm,"
-         "explained_variance,minibatches,early_stopped";
+         "explained_variance,minibatches,early_stopped,iteration_s,inference_s,gae_s";
 }
 
 std::string metrics_csv_row(const IterationMetrics& m) {
@@ -102,7 +102,8 @@ std::string metrics_csv_row(const IterationMetrics& m) {
      << fmt(m.mean_return) << ',' << fmt(m.success_rate) << ',' << fmt(m.mean_length) << ','
      << fmt(m.action_std) << ',' << fmt(u.lr) << ',' << fmt(u.approx_kl) << ',' << fmt(u.clip_frac) << ','
      << fmt(u.pg_loss) << ',' << fmt(u.v_loss) << ',' << fmt(u.entropy) << ',' << fmt(u.grad_norm) << ','
-     << fmt(u.explained_variance) << ',' << u.minibatches_done << ',' << (u.early_stopped ? 1 : 0);
+     << fmt(u.explained_variance) << ',' << u.minibatches_done << ',' << (u.early_stopped ? 1 : 0) << ','
+     << fmt(m.iteration_s) << ',' << fmt(m.inference_s) << ',' << fmt(m.gae_s);
   return os.str();
 }
 
@@ -154,8 +155,11 @@ void Trainer::rollout(IterationMetrics& m) {
   float* env_act = b.env_actions.data_ptr<float>();
   const std::size_t act_count = static_cast<std::size_t>(N_) * act_dim_;
   const int W = updater_.workers();
+  double inf_s = 0;
+  auto since = [](clock::time_point t) { return std::chrono::duration<double>(clock::now() - t).count(); };
   for (int t = 0; t < T_; ++t) {
     // Policy and value of all envs, data-parallel over the update workers (rows split evenly).
+    const auto ti = clock::now();
     updater_.for_each_worker([&](int w, ActorCritic& net) {
       torch::NoGradGuard ng_w;  // grad mode is per thread
       const std::int64_t r0 = static_cast<std::int64_t>(N_) * w / W, len = static_cast<std::int64_t>(N_) * (w + 1) / W - r0;
@@ -171,8 +175,9 @@ void Trainer::rollout(IterationMetrics& m) {
     });
 
     const auto te = clock::now();
+    inf_s += std::chrono::duration<double>(te - ti).count();
     env_.step(env_act, act_count);
-    env_s += std::chrono::duration<double>(clock::now() - te).count();
+    env_s += since(te);
 
     const std::uint8_t* term = env_.terminated();
     const std::uint8_t* trunc = env_.truncated();
@@ -186,9 +191,11 @@ void Trainer::rollout(IterationMetrics& m) {
       for (const auto& e : fin)
         if (trunc[e.env] && !term[e.env]) rows.push_back(e.env);
       if (!rows.empty()) {
+        const auto tb = clock::now();
         auto idx = torch::tensor(rows, torch::kInt64);
         auto fobs = obs_norm_.normalize(env_final_obs_.index_select(0, idx));
         b.final_values[t].index_copy_(0, idx, model_->value(fobs));
+        inf_s += since(tb);
       }
     }
     for (const auto& e : fin) {
@@ -201,13 +208,16 @@ void Trainer::rollout(IterationMetrics& m) {
     auto next = b.obs[t + 1];
     obs_norm_.normalize(env_obs_, next);
   }
+  const auto tv = clock::now();
   b.values[T_].copy_(model_->value(b.obs[T_]));
+  inf_s += since(tv);
   if (!torch::isfinite(b.rewards).all().item<bool>() || !torch::isfinite(b.obs).all().item<bool>() ||
       !torch::isfinite(b.values).all().item<bool>())
     throw NonFiniteError("rollout of iteration " + std::to_string(iteration_ + 1) +
                          ": non-finite reward, observation or value (check the env's diverged counter "
                          "and the normaliser statistics)");
   m.env_s = env_s;
+  m.inference_s = inf_s;
   m.episodes = episodes;
   m.mean_return = episodes ? ret_sum / episodes : kNaN;
   m.mean_length = episodes ? len_sum / episodes : kNaN;
@@ -222,6 +232,7 @@ IterationMetrics Trainer::iterate() {
   buf_.noise.normal_(0.0, 1.0, gen);
   const double lr = current_lr();
   rollout(m);
+  const auto tg = clock::now();
   compute_gae(buf_, cfg_.ppo.gamma, cfg_.ppo.gae_lambda, cfg_.ppo.bootstrap_truncated);
   const auto t1 = clock::now();
   try {
@@ -234,9 +245,11 @@ IterationMetrics Trainer::iterate() {
   global_step_ += static_cast<std::int64_t>(T_) * N_;
   m.iteration = iteration_;
   m.global_step = global_step_;
-  m.rollout_s = std::chrono::duration<double>(t1 - t0).count();
+  m.rollout_s = std::chrono::duration<double>(tg - t0).count();
+  m.gae_s = std::chrono::duration<double>(t1 - tg).count();
   m.update_s = std::chrono::duration<double>(t2 - t1).count();
-  m.sps = static_cast<double>(T_) * N_ / std::chrono::duration<double>(t2 - t0).count();
+  m.iteration_s = std::chrono::duration<double>(t2 - t0).count();
+  m.sps = static_cast<double>(T_) * N_ / m.iteration_s;
   m.wall_s = wall_s_ = wall_offset_ + std::chrono::duration<double>(t2 - start_).count();
   m.action_std = model_->log_std.detach().exp().mean().item<double>();
   return m;

@@ -10,6 +10,11 @@
 
 namespace otter::rl {
 
+// OpenMP threads of the DockingEnv during training (otter_train, otter_bench): 1. The env costs
+// about 1 % of an iteration at 4096 envs, and a second OpenMP thread would compete with the
+// learner's spinning worker (measured in otter_train.cpp's THREADS note).
+inline constexpr int kTrainingEnvThreads = 1;
+
 // K <= 0: all cores.
 int resolve_threads(int threads);
 // Applies the settings above and returns resolve_threads(threads), the number of update workers

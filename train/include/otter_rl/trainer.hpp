@@ -36,8 +36,11 @@ struct IterationMetrics {
   std::int64_t iteration = 0;    // iterations completed (1 after the first)
   std::int64_t global_step = 0;  // env steps so far (T * N per iteration)
   double wall_s = 0;             // training wall time [s], summed over resumed runs
-  double sps = 0;                // env steps per second of this iteration, rollout + update
-  double rollout_s = 0, env_s = 0, update_s = 0;  // time of the phases [s]; env_s is part of rollout_s
+  double sps = 0;                // env steps per second of this iteration (T * N / iteration_s)
+  // Time of the phases [s]. iteration_s = rollout_s + gae_s + update_s; env_s (VecEnv::step) and
+  // inference_s (policy and value forward passes, incl. truncation bootstrap) are parts of
+  // rollout_s, whose remainder is bookkeeping (noise draw, reward scaling, normaliser, copies).
+  double iteration_s = 0, rollout_s = 0, env_s = 0, inference_s = 0, gae_s = 0, update_s = 0;
   std::int64_t episodes = 0;     // episodes that finished during the rollout
   double mean_return = 0;        // their mean undiscounted, unscaled return (NaN if none)
   double success_rate = 0;       // fraction that docked (Outcome::docked) (NaN if none)

@@ -1,0 +1,166 @@
+// otter_bench: the headline throughput figures in one command (issue 6).
+//
+//   otter_bench --summary
+//
+// stdout, one key=value per line:
+//   env_steps_per_second=<n>    the full docking env step (DockingEnv::step: sanitising, float
+//                               dynamics, reward, termination, autoreset, sensor noise,
+//                               observations) of the configured task (default: case 3, measured
+//                               current, DVL noise) at --envs envs on all cores, float; median of
+//                               5 timed windows after a warm-up
+//   train_steps_per_second=<n>  end-to-end Trainer::iterate() (what otter_train runs) with the
+//                               default config and network, after --warmup iterations, over
+//                               --iterations iterations: env steps / wall time of those iterations
+//   env_step_percent, policy_inference_percent, gae_percent, update_percent, other_percent
+//                               where one iteration's time goes (summed over the measured
+//                               iterations); "other" is the rollout's bookkeeping (action-noise draw,
+//                               reward scaling, observation normaliser, copies, checks)
+// stderr: what was measured (config, threads, machine load) and the per-iteration spread.
+//
+// The trainer is set up exactly as otter_train sets it up (configure_threads(train.threads),
+// the env on kTrainingEnvThreads OpenMP threads). The machine is shared and noisy: compare figures
+// taken in one run, and look at the load printed on stderr. Google Benchmark suites with the sweeps
+// are bench_dynamics, bench_env, bench_peak and bench_ppo.
+#include <CLI/CLI.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "bench_common.hpp"
+#include "otter/config.hpp"
+#include "otter/docking_env.hpp"
+#include "otter_rl/threads.hpp"
+#include "otter_rl/trainer.hpp"
+
+using namespace otter;
+using namespace otter::rl;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+std::string loadavg() {
+  std::ifstream in("/proc/loadavg");
+  std::string a, b, c;
+  in >> a >> b >> c;
+  return a.empty() ? "unknown" : a + " " + b + " " + c;
+}
+
+struct Options {
+  std::vector<std::string> configs, sets;
+  int envs = 4096;
+  int iterations = 3, warmup = 1;
+  double env_seconds = 3.0;
+  int threads = -1;      // learner workers (train.threads); -1 = the config's
+  int env_threads = 0;   // OpenMP threads of the env measurement; 0 = all cores
+  bool summary = false;
+};
+
+// Median env-steps/s of 5 windows of env_seconds / 5 each.
+double measure_env(const RunConfig& cfg, int envs, int threads, double seconds) {
+  DockingEnv env(cfg.task, envs, cfg.train.seed, threads);
+  env.reset(cfg.train.seed);
+  constexpr int kPool = 4, kWindows = 5;
+  const auto pool = bench::action_pool(envs, kPool, cfg.train.seed);
+  std::int64_t k = 0;
+  auto step = [&] {
+    const auto& a = pool[k++ % kPool];
+    env.step(a.data(), a.size());
+  };
+  for (const auto t0 = Clock::now(); k < 20 || seconds_since(t0) < 0.1;) step();  // warm-up
+  std::vector<double> rates;
+  for (int w = 0; w < kWindows; ++w) {
+    std::int64_t n = 0;
+    const auto t0 = Clock::now();
+    double dt = 0;
+    do {
+      step();
+      ++n;
+    } while ((dt = seconds_since(t0)) < seconds / kWindows);
+    rates.push_back(static_cast<double>(n) * envs / dt);
+  }
+  std::sort(rates.begin(), rates.end());
+  std::fprintf(stderr, "  env windows: min %.4g, median %.4g, max %.4g env-steps/s\n", rates.front(),
+               rates[kWindows / 2], rates.back());
+  return rates[kWindows / 2];
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"Headline throughput of otter-dock: env steps/s and training steps/s (see the file's header)."};
+  Options o;
+  app.add_flag("--summary", o.summary, "print the headline figures (the default and only mode)");
+  app.add_option("--config", o.configs, "TOML config file(s), merged in order (default: built-in defaults = case 3)");
+  app.add_option("--set", o.sets, "override one key, TOML value syntax: --set ppo.epochs=2 (repeatable)");
+  app.add_option("--envs", o.envs, "envs for both measurements")->check(CLI::PositiveNumber);
+  app.add_option("--iterations", o.iterations, "timed training iterations")->check(CLI::PositiveNumber);
+  app.add_option("--warmup", o.warmup, "training iterations run before timing")->check(CLI::NonNegativeNumber);
+  app.add_option("--env-seconds", o.env_seconds, "time spent measuring the env step [s]")->check(CLI::PositiveNumber);
+  app.add_option("--threads", o.threads, "learner worker threads (train.threads; 0 = all cores)")->check(CLI::NonNegativeNumber);
+  app.add_option("--env-threads", o.env_threads, "OpenMP threads of the env-step measurement (0 = all cores)")
+      ->check(CLI::NonNegativeNumber);
+  CLI11_PARSE(app, argc, argv);
+
+  RunConfig cfg;
+  try {
+    if (!o.configs.empty()) cfg = load_run_config_files(o.configs);
+    for (const auto& s : o.sets) apply_override(cfg, s);
+    cfg.train.envs = o.envs;
+    if (o.threads >= 0) cfg.train.threads = o.threads;
+    validate(cfg);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "otter_bench: %s\n", e.what());
+    return 1;
+  }
+
+  try {
+    const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+    const int env_threads = o.env_threads > 0 ? o.env_threads : cores;
+    std::fprintf(stderr, "otter_bench: task %s, %d envs, load average %s, %d cores\n", cfg.task.name.c_str(), o.envs,
+                 loadavg().c_str(), cores);
+
+    // 1. The env step alone, all cores (before the learner's thread settings are applied).
+    std::fprintf(stderr, "env step: %d OpenMP threads, float, %.1f s\n", env_threads, o.env_seconds);
+    const double env_sps = measure_env(cfg, o.envs, env_threads, o.env_seconds);
+    std::printf("env_steps_per_second=%.0f\n", env_sps);
+    std::fflush(stdout);
+
+    // 2. Training iterations, set up as otter_train does.
+    const int workers = configure_threads(cfg.train.threads);
+    DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, kTrainingEnvThreads);
+    Trainer tr(cfg, env);
+    std::fprintf(stderr, "training: %d envs x %d steps, %d epochs x %d minibatches, learner workers %d, env threads %d, %s\n",
+                 cfg.train.envs, cfg.ppo.steps_per_env, cfg.ppo.epochs, cfg.ppo.minibatches, workers,
+                 kTrainingEnvThreads, thread_info().c_str());
+    for (int i = 0; i < o.warmup; ++i) tr.iterate();
+    double env_s = 0, inf_s = 0, gae_s = 0, upd_s = 0, iter_s = 0;
+    std::vector<double> sps;
+    const auto t0 = Clock::now();
+    for (int i = 0; i < o.iterations; ++i) {
+      const IterationMetrics m = tr.iterate();
+      env_s += m.env_s, inf_s += m.inference_s, gae_s += m.gae_s, upd_s += m.update_s, iter_s += m.iteration_s;
+      sps.push_back(m.sps);
+    }
+    const double wall = seconds_since(t0);
+    const double steps = static_cast<double>(o.iterations) * cfg.ppo.steps_per_env * cfg.train.envs;
+    std::sort(sps.begin(), sps.end());
+    std::fprintf(stderr, "  %d iterations in %.3f s; per iteration min %.4g, max %.4g env-steps/s\n", o.iterations, wall,
+                 sps.front(), sps.back());
+    std::printf("train_steps_per_second=%.0f\n", steps / wall);
+    const double other = std::max(0.0, iter_s - env_s - inf_s - gae_s - upd_s);
+    auto pct = [&](double v) { return 100.0 * v / iter_s; };
+    std::printf("env_step_percent=%.2f\npolicy_inference_percent=%.2f\ngae_percent=%.2f\nupdate_percent=%.2f\nother_percent=%.2f\n",
+                pct(env_s), pct(inf_s), pct(gae_s), pct(upd_s), pct(other));
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "otter_bench: %s\n", e.what());
+    return 3;
+  }
+}
