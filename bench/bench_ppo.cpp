@@ -2,8 +2,8 @@
 //   BM_Inference/W     policy mean + value of 4096 observations (one rollout step's forward
 //                      passes), data-parallel over W workers as in the rollout
 //   BM_GAE             GAE with truncation bootstrap over the 64 x 4096 batch
-//   BM_Epoch/W         one PPO epoch (4 minibatches of 65536), W update workers
-//   BM_Update/W        one whole PPO update (4 epochs x 4 minibatches of 65536), W update workers
+//   BM_Epoch/W         one PPO epoch (the default 16 minibatches of 16384), W update workers
+//   BM_Update/W        one whole PPO update (the default 4 epochs x 16 minibatches), W update workers
 //   BM_Rollout/W       Trainer rollout + GAE with a zero-cost env (inference overhead), W workers
 //   BM_Iteration/W/E   a whole Trainer::iterate() on the real DockingEnv (case 3 DVL defaults),
 //                      W update workers, E env OpenMP threads
@@ -152,6 +152,7 @@ void run_update(benchmark::State& st, int epochs) {
   PPOUpdater upd(model, cfg.ppo, static_cast<int>(st.range(0)));
   RolloutBuffer b = random_buffer(T);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(1);
+  upd.update(b, 3e-4, gen);  // warm-up: first touch of the optimiser state and activations
   for (auto _ : st) {
     auto s = upd.update(b, 3e-4, gen);
     benchmark::DoNotOptimize(s);
@@ -168,6 +169,7 @@ void BM_Iteration(benchmark::State& st) {
   cfg.train.threads = static_cast<int>(st.range(0));
   DockingEnv env(cfg.task, kEnvs, 1, static_cast<int>(st.range(1)));
   Trainer tr(cfg, env);
+  tr.iterate();  // warm-up, as otter_bench --summary
   double env_s = 0, inf_s = 0, gae_s = 0, roll_s = 0, upd_s = 0;
   for (auto _ : st) {
     auto m = tr.iterate();

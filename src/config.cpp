@@ -512,6 +512,9 @@ struct Checker {
   void run(const RunConfig& c) const {
     task(c.task);
     visit_learner(*this, c);
+    // Every minibatch needs at least one sample of the train.envs x ppo.steps_per_env batch.
+    order("ppo.minibatches", c.ppo.minibatches, Cmp::le, "train.envs * ppo.steps_per_env",
+          static_cast<double>(c.train.envs) * c.ppo.steps_per_env);
   }
 };
 

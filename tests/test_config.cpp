@@ -351,6 +351,12 @@ TEST(Validation, EachRuleNamesItsKeyAndLine) {
   }
 }
 
+TEST(Validation, MoreMinibatchesThanSamplesNamesTheKeys) {
+  const std::string err = parse_error("[train]\nenvs = 2\n[ppo]\nsteps_per_env = 4\nminibatches = 9\n");
+  expect_contains(err, {"x.toml:5: ppo.minibatches:", "train.envs * ppo.steps_per_env", "got 9.0 vs 8.0"});
+  EXPECT_NO_THROW(parse_run_config("[train]\nenvs = 2\n[ppo]\nsteps_per_env = 4\nminibatches = 8\n"));
+}
+
 TEST(Validation, BoundaryValuesAreAccepted) {
   for (const char* text : {"[ppo]\ngamma = 1", "[ppo]\ngae_lambda = 0", "[ppo]\ngae_lambda = 1",
                            "[train]\ntotal_steps = 0", "[train]\nminutes = 0", "[init]\nx0_min = 9.5",

@@ -1,15 +1,22 @@
 #!/usr/bin/env python3
 """Learning curves of otter_train runs: success rate and mean return of the episodes that ended
-in each iteration, against wall time and env steps.
+in each iteration, against wall time and env steps; and, where RUN_DIR/evals/iter_N/summary.json
+exist (otter_eval of checkpoints/iter_N.pt, see tools/learning_curves.sh), the held-out success of
+those checkpoints with its Wilson 95 % interval, at the wall time and step count of iteration N.
 
 usage: /usr/bin/python3 tools/plot_training.py --out curve.png RUN_DIR[=LABEL] [RUN_DIR[=LABEL] ...]
+       /usr/bin/python3 tools/plot_training.py --table RUN_DIR[=LABEL] ...   (markdown summary)
 
 Note: the training success rate counts the episodes that happened to end within an iteration, a
 sample biased towards short (successful) episodes; judge policies with otter_eval.
 """
 import argparse
 import csv
+import glob
+import json
 import os
+import re
+import statistics
 
 import matplotlib
 
@@ -24,6 +31,45 @@ def read(run_dir):
     return col("wall_s"), col("global_step"), col("success_rate"), col("mean_return")
 
 
+def read_evals(run_dir):
+    """[(iteration, wall_s, global_step, success, lo, hi)] of the evaluated checkpoints, by iteration."""
+    with open(os.path.join(run_dir, "metrics.csv")) as f:
+        rows = {int(r["iteration"]): r for r in csv.DictReader(f)}
+    out = []
+    for path in glob.glob(os.path.join(run_dir, "evals", "iter_*", "summary.json")):
+        it = int(re.search(r"iter_(\d+)", path).group(1))
+        if it not in rows:
+            continue
+        with open(path) as f:
+            j = json.load(f)
+        lo, hi = j["success_wilson95"]
+        out.append((it, float(rows[it]["wall_s"]), int(rows[it]["global_step"]), j["success_rate"], lo, hi))
+    return sorted(out)
+
+
+def table(specs):
+    print("| run | iterations | env steps | median steps/s | held-out success at 1, 2, 4 min, end | first >= 90 % |")
+    print("|---|---|---|---|---|---|")
+    for spec in specs:
+        run, _, label = spec.partition("=")
+        label = label or os.path.basename(run.rstrip("/"))
+        with open(os.path.join(run, "metrics.csv")) as f:
+            rows = list(csv.DictReader(f))
+        sps = statistics.median(float(r["sps"]) for r in rows) if rows else float("nan")
+        ev = read_evals(run)
+
+        def at(minutes):
+            done = [e for e in ev if e[1] <= 60 * minutes]
+            return f"{100 * done[-1][3]:.1f}" if done else "-"
+
+        first = next((e for e in ev if e[3] >= 0.9), None)
+        first_s = f"{first[1] / 60:.1f} min, {first[2] / 1e6:.0f} M steps" if first else "not reached"
+        end = f"{100 * ev[-1][3]:.1f}" if ev else "-"
+        steps = int(rows[-1]["global_step"]) if rows else 0
+        print(f"| {label} | {len(rows)} | {steps / 1e6:.1f} M | {sps / 1e3:.0f} k | "
+              f"{at(1)}, {at(2)}, {at(4)}, {end} % | {first_s} |")
+
+
 def smooth(v, k=5):
     out = []
     for i in range(len(v)):
@@ -34,30 +80,53 @@ def smooth(v, k=5):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--out")
+    ap.add_argument("--table", action="store_true", help="print a markdown summary instead of plotting")
     ap.add_argument("runs", nargs="+")
     a = ap.parse_args()
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharey="row")
-    for spec in a.runs:
+    if a.table:
+        table(a.runs)
+        return
+    if not a.out:
+        ap.error("--out is required unless --table")
+    evals = {spec: read_evals(spec.partition("=")[0]) for spec in a.runs}
+    with_evals = any(evals.values())
+    nrows = 3 if with_evals else 2
+    fig, axes = plt.subplots(nrows, 2, figsize=(11, 3.5 * nrows), sharey="row")
+    for k, spec in enumerate(a.runs):
         run, _, label = spec.partition("=")
         t, steps, succ, ret = read(run)
         label = label or os.path.basename(run.rstrip("/"))
+        color = f"C{k}"
         minutes = [x / 60 for x in t]
         msteps = [x / 1e6 for x in steps]
-        axes[0][0].plot(minutes, [100 * s for s in smooth(succ)], label=label)
-        axes[0][1].plot(msteps, [100 * s for s in smooth(succ)], label=label)
-        axes[1][0].plot(minutes, smooth(ret), label=label)
-        axes[1][1].plot(msteps, smooth(ret), label=label)
-    axes[0][0].set_ylabel("training success [%]")
-    axes[1][0].set_ylabel("mean episode return")
-    axes[1][0].set_xlabel("wall time [min]")
-    axes[1][1].set_xlabel("env steps [M]")
+        r0 = 1 if with_evals else 0
+        axes[r0][0].plot(minutes, [100 * s for s in smooth(succ)], label=label, color=color)
+        axes[r0][1].plot(msteps, [100 * s for s in smooth(succ)], label=label, color=color)
+        axes[r0 + 1][0].plot(minutes, smooth(ret), label=label, color=color)
+        axes[r0 + 1][1].plot(msteps, smooth(ret), label=label, color=color)
+        ev = evals[spec]
+        if ev:
+            y = [100 * e[3] for e in ev]
+            err = [[100 * (e[3] - e[4]) for e in ev], [100 * (e[5] - e[3]) for e in ev]]
+            axes[0][0].errorbar([e[1] / 60 for e in ev], y, yerr=err, marker="o", ms=3, capsize=2,
+                                label=label, color=color)
+            axes[0][1].errorbar([e[2] / 1e6 for e in ev], y, yerr=err, marker="o", ms=3, capsize=2,
+                                label=label, color=color)
+    r0 = 1 if with_evals else 0
+    if with_evals:
+        axes[0][0].set_ylabel("held-out success [%]\n(1000 random episodes)")
+    axes[r0][0].set_ylabel("training success [%]")
+    axes[r0 + 1][0].set_ylabel("mean episode return")
+    axes[-1][0].set_xlabel("wall time [min]")
+    axes[-1][1].set_xlabel("env steps [M]")
     for ax in axes.flat:
         ax.grid(alpha=0.3)
-    axes[0][0].axhline(90, color="grey", ls=":", lw=1)
-    axes[0][1].axhline(90, color="grey", ls=":", lw=1)
+    for r in range(r0 + 1):
+        axes[r][0].axhline(90, color="grey", ls=":", lw=1)
+        axes[r][1].axhline(90, color="grey", ls=":", lw=1)
     axes[0][0].legend(loc="lower right")
-    fig.suptitle("otter_train learning curves (episodes ending in each iteration, 5-iteration mean)")
+    fig.suptitle("otter_train learning curves (training: episodes ending in each iteration, 5-iteration mean)")
     fig.tight_layout()
     fig.savefig(a.out, dpi=110)
 

@@ -19,7 +19,8 @@
 //   env OpenMP threads 1 vs 2 (with workers): 6 ms vs 5-190 ms per iteration (the 2nd OpenMP thread
 //                                             competes with the spinning worker)
 // => every LibTorch op single-threaded, K learner workers, env on 1 thread: iterate() 0.70 s
-//    = ~370k env steps/s end-to-end with K = 2 (217k with K = 1) when the machine is quiet.
+//    = ~370k env steps/s end-to-end with K = 2 (217k with K = 1) when the machine is quiet
+//    (4 x 4 minibatches; with the 4 x 16 default 0.73 s, 359k: docs/performance.md).
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>

@@ -125,7 +125,9 @@ struct PPOConfig {
   double gae_lambda = 0.95;
   int steps_per_env = 64;               // rollout length per iteration
   int epochs = 4;
-  int minibatches = 4;
+  // 16 minibatches of 16384 samples: in wall time, 4 x 16 reached 90 % held-out success about twice
+  // as fast as 4 x 4 at the same ~320 k steps/s (tools/learning_curves.sh, docs/performance.md).
+  int minibatches = 16;
   double clip_coef = 0.2;
   bool clip_vloss = false;
   double vf_coef = 0.5;
