@@ -28,9 +28,13 @@ pkg_check_modules(TOMLPP REQUIRED IMPORTED_TARGET tomlplusplus)
 
 # Common compile options for project targets. No -ffast-math: results must be reproducible and
 # NaN checks must work. FMA contraction is allowed (same code path for every vessel, so it does not
-# break determinism).
+# break determinism). -fno-trapping-math changes no result (the project never reads or traps FP
+# exception flags); it lets GCC evaluate both arms of a float select in the lane loops. Without it,
+# only AVX-512's masked instructions could if-convert them, and on AVX2 machines the env step's lane
+# loops stayed scalar: 3.5 M instead of ~30 M env-steps/s (docs/performance.md).
 add_library(otter_options INTERFACE)
 target_compile_options(otter_options INTERFACE -Wall -Wextra -Wno-unused-parameter -Wno-maybe-uninitialized -ffp-contract=fast
+                       -fno-trapping-math
                        $<$<BOOL:${OTTER_NATIVE}>:-march=native>)
 target_compile_definitions(otter_options INTERFACE OTTER_SHARED_DIR="${OTTER_SHARED_DIR}"
                            OTTER_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
