@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Learning curves side by side in wall time: the default learner (64x64 nets, 4 epochs x 4
-# minibatches) against slower variants of the same loop, each trained for the same wall-time
+# Learning curves side by side in wall time: learner variants (the default: 64x64 nets, 4 epochs x
+# 16 minibatches; each variant sets what it changes explicitly, so the names stay true when the
+# defaults change) against each other, each trained for the same wall-time
 # budget, one after the other (so each has the machine to itself), then every permanent checkpoint
 # evaluated on the same 1000 random episodes. Shows whether the speed choices cost learning.
 #
@@ -20,12 +21,12 @@ mkdir -p "$out"
 
 # name|otter_train --set arguments (besides the defaults)
 all_variants=(
-  "default|"
+  "4x4_passes|--set ppo.minibatches=4"
   "10x32_passes|--set ppo.epochs=10 --set ppo.minibatches=32"
-  "400x300_nets|--set ppo.actor_hidden=[400,300] --set ppo.critic_hidden=[400,300]"
+  "400x300_nets|--set ppo.minibatches=4 --set ppo.actor_hidden=[400,300] --set ppo.critic_hidden=[400,300]"
   "4x16_passes|--set ppo.minibatches=16"
   "4x32_passes|--set ppo.minibatches=32"
-  "32_steps|--set ppo.steps_per_env=32"
+  "32_steps|--set ppo.minibatches=4 --set ppo.steps_per_env=32"
 )
 variants=()
 for v in "${all_variants[@]}"; do [[ "${v%%|*}" =~ $only ]] && variants+=("$v"); done
