@@ -82,17 +82,8 @@ void BM_Rollout(benchmark::State& st) {
   st.SetItemsProcessed(st.iterations() * kEnvs * cfg.ppo.steps_per_env);
 }
 
-NetSpec default_spec() {
-  NetSpec spec;  // the default network of PPOConfig (64x64 tanh)
-  const PPOConfig p;
-  spec.obs_dim = kObs;
-  spec.act_dim = kAct;
-  spec.actor_hidden = p.actor_hidden;
-  spec.critic_hidden = p.critic_hidden;
-  spec.activation = p.activation;
-  spec.log_std_init = p.log_std_init;
-  return spec;
-}
+// The default network of PPOConfig (64x64 tanh).
+NetSpec default_spec() { return net_spec(PPOConfig{}, kObs, kAct); }
 
 // A filled rollout buffer of the default size.
 RolloutBuffer random_buffer(int T) {

@@ -13,7 +13,10 @@
 #include <sstream>
 #include <string>
 
+#include "test_util.hpp"
+
 namespace fs = std::filesystem;
+using otter::test_util::slurp;
 
 namespace {
 
@@ -23,11 +26,6 @@ struct Result {
   int status = -1;
   std::string out, err;
 };
-
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
 
 Result run(const std::string& args) {
   const fs::path err = fs::temp_directory_path() / ("otter_bench_cli_" + std::to_string(::getpid()) + ".err");

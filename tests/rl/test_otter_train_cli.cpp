@@ -14,6 +14,7 @@
 #include "otter/config.hpp"
 #include "otter_rl/checkpoint.hpp"
 #include "otter_rl/trainer.hpp"
+#include "test_util.hpp"
 
 using namespace otter;
 using namespace otter::rl;
@@ -52,10 +53,7 @@ int wait_exit(pid_t pid) {
 
 int run(const std::vector<std::string>& args, const fs::path& log) { return wait_exit(spawn(args, log)); }
 
-std::string slurp(const fs::path& p) {
-  std::ifstream in(p);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-}
+using otter::test_util::slurp;
 
 int csv_rows(const fs::path& p) {
   std::ifstream in(p);

@@ -25,17 +25,6 @@ std::uint64_t splitmix64(std::uint64_t x) {
   return x ^ (x >> 31);
 }
 
-NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim) {
-  NetSpec s;
-  s.obs_dim = obs_dim;
-  s.act_dim = act_dim;
-  s.actor_hidden = p.actor_hidden;
-  s.critic_hidden = p.critic_hidden;
-  s.activation = p.activation;
-  s.log_std_init = p.log_std_init;
-  return s;
-}
-
 torch::Tensor int_vec(const std::vector<int>& v) {
   std::vector<std::int64_t> w(v.begin(), v.end());
   return torch::tensor(w, torch::kInt64).reshape({static_cast<std::int64_t>(w.size())});
@@ -83,6 +72,17 @@ std::string fmt(double v, int prec = 6) {
 }
 
 }  // namespace
+
+NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim) {
+  NetSpec s;
+  s.obs_dim = obs_dim;
+  s.act_dim = act_dim;
+  s.actor_hidden = p.actor_hidden;
+  s.critic_hidden = p.critic_hidden;
+  s.activation = p.activation;
+  s.log_std_init = p.log_std_init;
+  return s;
+}
 
 std::uint64_t mix_seed(std::uint64_t seed, std::uint64_t stream, std::uint64_t counter) {
   return splitmix64(splitmix64(splitmix64(seed) ^ stream) ^ counter);

@@ -31,6 +31,9 @@ constexpr std::uint64_t kInitStream = 1, kIterStream = 2, kEnvResetStream = 3;
 // SplitMix64-based hash of (seed, stream, counter).
 std::uint64_t mix_seed(std::uint64_t seed, std::uint64_t stream, std::uint64_t counter);
 
+// The networks that the learner settings describe, for obs_dim inputs and act_dim actions.
+NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim);
+
 // One training iteration's report.
 struct IterationMetrics {
   std::int64_t iteration = 0;    // iterations completed (1 after the first)
