@@ -17,8 +17,32 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 
-# Where ../shared lives (reference trajectories, docs). CI lays it beside the clone.
-set(OTTER_SHARED_DIR "${CMAKE_CURRENT_SOURCE_DIR}/../shared" CACHE PATH "Path to the shared/ folder")
+# Where the shared/ folder lives (reference trajectories, docs): -DOTTER_SHARED_DIR=..., else the
+# OTTER_SHARED_DIR environment variable, else ../shared beside this tree, else ../shared beside the
+# local repository this tree was cloned from (a clone made elsewhere, e.g. in /tmp). The tests
+# that read it fail (naming the missing file) when none exists.
+if(NOT OTTER_SHARED_DIR)
+  set(_otter_shared "${CMAKE_CURRENT_SOURCE_DIR}/../shared")
+  if(DEFINED ENV{OTTER_SHARED_DIR})
+    set(_otter_shared "$ENV{OTTER_SHARED_DIR}")
+  elseif(NOT IS_DIRECTORY "${_otter_shared}")
+    find_package(Git QUIET)
+    if(GIT_FOUND)
+      execute_process(COMMAND "${GIT_EXECUTABLE}" -C "${CMAKE_CURRENT_SOURCE_DIR}" config --get remote.origin.url
+                      OUTPUT_VARIABLE _otter_origin OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+      string(REGEX REPLACE "^file://" "" _otter_origin "${_otter_origin}")
+      if(_otter_origin AND IS_DIRECTORY "${_otter_origin}/../shared")
+        get_filename_component(_otter_shared "${_otter_origin}/../shared" ABSOLUTE)
+      endif()
+    endif()
+  endif()
+  set(OTTER_SHARED_DIR "${_otter_shared}" CACHE PATH "Path to the shared/ folder" FORCE)
+endif()
+if(NOT IS_DIRECTORY "${OTTER_SHARED_DIR}")
+  message(WARNING "shared/ folder not found at ${OTTER_SHARED_DIR}: the reference tests will fail "
+                  "(set -DOTTER_SHARED_DIR or the OTTER_SHARED_DIR environment variable)")
+endif()
+message(STATUS "otter-dock: shared folder ${OTTER_SHARED_DIR}")
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
