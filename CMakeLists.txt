@@ -19,8 +19,8 @@ set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 
 # Where the shared/ folder lives (reference trajectories, docs): -DOTTER_SHARED_DIR=..., else the
 # OTTER_SHARED_DIR environment variable, else ../shared beside this tree, else ../shared beside the
-# local repository this tree was cloned from (a clone made elsewhere, e.g. in /tmp). The tests
-# that read it fail (naming the missing file) when none exists.
+# local repository this tree was cloned from (a clone made elsewhere, e.g. in /tmp). Without its
+# reference/otter, the reference tests use the in-tree subset in tests/data (OTTER_TEST_DATA_DIR).
 if(NOT OTTER_SHARED_DIR)
   set(_otter_shared "${CMAKE_CURRENT_SOURCE_DIR}/../shared")
   if(DEFINED ENV{OTTER_SHARED_DIR})
@@ -38,11 +38,13 @@ if(NOT OTTER_SHARED_DIR)
   endif()
   set(OTTER_SHARED_DIR "${_otter_shared}" CACHE PATH "Path to the shared/ folder" FORCE)
 endif()
-if(NOT IS_DIRECTORY "${OTTER_SHARED_DIR}")
-  message(WARNING "shared/ folder not found at ${OTTER_SHARED_DIR}: the reference tests will fail "
-                  "(set -DOTTER_SHARED_DIR or the OTTER_SHARED_DIR environment variable)")
-endif()
+set(OTTER_TEST_DATA_DIR "${CMAKE_CURRENT_SOURCE_DIR}/tests/data")
 message(STATUS "otter-dock: shared folder ${OTTER_SHARED_DIR}")
+if(NOT IS_DIRECTORY "${OTTER_SHARED_DIR}/reference/otter")
+  message(STATUS "otter-dock: no ${OTTER_SHARED_DIR}/reference/otter: the reference tests use the "
+                 "in-tree subset in ${OTTER_TEST_DATA_DIR}/reference/otter (set -DOTTER_SHARED_DIR or "
+                 "the OTTER_SHARED_DIR environment variable for the full set)")
+endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
@@ -125,7 +127,8 @@ if(OTTER_BUILD_TESTS)
     if(src MATCHES "/tests/rl/")
       target_link_libraries(${name} PRIVATE otter_rl)
     endif()
-    target_compile_definitions(${name} PRIVATE OTTER_BUILD_DIR="${CMAKE_BINARY_DIR}")
+    target_compile_definitions(${name} PRIVATE OTTER_BUILD_DIR="${CMAKE_BINARY_DIR}"
+                               OTTER_TEST_DATA_DIR="${OTTER_TEST_DATA_DIR}")
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
   endforeach()
 endif()

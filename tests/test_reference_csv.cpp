@@ -13,6 +13,7 @@
 
 #include "otter/model.hpp"
 #include "otter/reference_csv.hpp"
+#include "test_util.hpp"
 
 namespace {
 
@@ -76,10 +77,14 @@ TEST(ReferenceCsv, ReadsColumnsByNameIgnoringExtras) {
   EXPECT_EQ(s.n_act[1], 18);
 }
 
+// From the full set, or the in-tree subset (the same file cut to 20 s).
 TEST(ReferenceCsv, ReadsAReferenceFile) {
-  const otter::Trajectory t =
-      otter::read_trajectory_csv(std::string(OTTER_SHARED_DIR) + "/reference/otter/f_init_state_prop-instant_h0.05.csv");
-  ASSERT_EQ(t.rows.size(), 1201u);
+  const otter::test_util::ReferenceSet& set = otter::test_util::reference_set();
+  std::printf("[ info ] reference data: %s\n", set.describe().c_str());
+  RecordProperty("reference_set", set.full ? "full" : "subset");
+  const otter::Trajectory t = otter::read_trajectory_csv(set.dir + "/f_init_state_prop-instant_h0.05.csv");
+  const std::size_t rows = set.full ? 1201 : 401;
+  ASSERT_EQ(t.rows.size(), rows);
   // Row 0 and 1 as printed in the file.
   EXPECT_EQ(t.rows[0].eta[0], 9.0);
   EXPECT_EQ(t.rows[0].eta[1], -3.0);
@@ -90,7 +95,8 @@ TEST(ReferenceCsv, ReadsAReferenceFile) {
   EXPECT_EQ(t.rows[1].eta[0], 8.9512270724605276);
   EXPECT_EQ(t.rows[1].eta[2], 0.0045431892066850835);
   EXPECT_EQ(t.rows[1].nu[4], 0.00033558024895717078);
-  EXPECT_EQ(t.rows[1200].k, 1200);
+  EXPECT_EQ(t.rows[rows - 1].k, static_cast<std::int64_t>(rows - 1));
+  EXPECT_NEAR(t.rows[rows - 1].t, set.t_end, 1e-9);
   EXPECT_DOUBLE_EQ(otter::trajectory_step(t), 0.05);
 }
 

@@ -1,6 +1,8 @@
 // Replays every reference trajectory of shared/reference/otter (generated with Fossen's unmodified
 // otter.py, see its README.md) through the batched kernel, in double and in float, and checks the
-// whole 60 s against the file; then the `otter_rollout replay` command line.
+// whole 60 s against the file; then the `otter_rollout replay` command line. Without shared/, the
+// same checks run on the in-tree subset tests/data/reference/otter (its README.md): 6 of the files,
+// their first 20 s.
 #include <gtest/gtest.h>
 
 #include <sys/wait.h>
@@ -22,6 +24,7 @@
 
 #include "otter/model.hpp"
 #include "otter/reference_csv.hpp"
+#include "test_util.hpp"
 
 namespace fs = std::filesystem;
 
@@ -29,13 +32,20 @@ namespace {
 
 constexpr double kPi = 3.14159265358979323846;
 
-std::string reference_dir() { return std::string(OTTER_SHARED_DIR) + "/reference/otter"; }
+const otter::test_util::ReferenceSet& ref_set() { return otter::test_util::reference_set(); }
+std::string reference_dir() { return ref_set().dir; }
 
-// All trajectory files of the reference folder, sorted by name.
-std::vector<std::string> reference_files() {
+// The files of the in-tree subset (tests/data/reference/otter/README.md).
+const std::vector<std::string> kSubsetFiles = {
+    "a_const60_prop-dyn_h0.02.csv",          "a_const60_prop-dyn_h0.05.csv",
+    "c_diffwave_cur_prop-instant_h0.05.csv", "d_reverse70_cur_prop-dyn_h0.05.csv",
+    "e_random_cur_prop-instant_h0.02.csv",   "f_init_state_prop-instant_h0.05.csv"};
+
+// All trajectory files of a reference folder, sorted by name.
+std::vector<std::string> reference_files(const std::string& dir = reference_dir()) {
   std::vector<std::string> names;
   std::error_code ec;
-  for (const auto& e : fs::directory_iterator(reference_dir(), ec))
+  for (const auto& e : fs::directory_iterator(dir, ec))
     if (e.is_regular_file() && e.path().extension() == ".csv") names.push_back(e.path().filename().string());
   std::sort(names.begin(), names.end());
   return names;
@@ -137,12 +147,17 @@ int g_files_done = 0;
 
 class SummaryEnv : public ::testing::Environment {
  public:
+  void SetUp() override {
+    std::printf("[ info ] reference data: %s\n", ref_set().describe().c_str());
+    ::testing::Test::RecordProperty("reference_set", ref_set().full ? "full" : "subset");
+  }
   void TearDown() override {
     if (g_files_done == 0) return;
     const char* what[4] = {"pos [m]", "angles [rad]", "nu [m/s, rad/s]", "n_act [rad/s]"};
     const double d[4] = {g_worst.d.pos, g_worst.d.ang, g_worst.d.vel, g_worst.d.n};
     const double f[4] = {g_worst.f.pos, g_worst.f.ang, g_worst.f.vel, g_worst.f.n};
-    std::printf("[ info ] reference replay, worst over %d files:\n", g_files_done);
+    std::printf("[ info ] reference replay, worst over %d files of the %s:\n", g_files_done,
+                ref_set().full ? "full set" : "in-tree subset");
     for (int i = 0; i < 4; ++i)
       std::printf("[ info ]   %-16s double %.3g (%s)   float %.3g (%s)\n", what[i], d[i], g_worst.d_file[i].c_str(),
                   f[i], g_worst.f_file[i].c_str());
@@ -151,6 +166,7 @@ class SummaryEnv : public ::testing::Environment {
 const auto* const g_env = ::testing::AddGlobalTestEnvironment(new SummaryEnv);
 
 TEST(ReferenceFiles, AllTwentyEightArePresent) {
+  if (!ref_set().full) GTEST_SKIP() << "needs the full set, not found at " << ref_set().full_dir();
   const std::vector<std::string> files = reference_files();
   ASSERT_EQ(files.size(), 28u) << "in " << reference_dir();
   for (const auto& [scenario, cur] : kCurrents)
@@ -161,10 +177,44 @@ TEST(ReferenceFiles, AllTwentyEightArePresent) {
       }
 }
 
+// The subset is part of the tree: it is there whichever set the tests use.
+TEST(ReferenceFiles, InTreeSubsetIsPresent) {
+  const std::string dir = ref_set().subset_dir();
+  EXPECT_EQ(reference_files(dir), kSubsetFiles) << "in " << dir;
+  EXPECT_TRUE(fs::is_regular_file(dir + "/scenarios.json")) << dir;
+}
+
+// Every subset file is the header and first rows of the full file, byte for byte, and every line of
+// the subset's scenarios.json is a line of the full one, in the same order.
+TEST(ReferenceFiles, InTreeSubsetIsAVerbatimPrefix) {
+  if (!ref_set().full) GTEST_SKIP() << "needs the full set, not found at " << ref_set().full_dir();
+  const std::string sub_dir = ref_set().subset_dir(), full_dir = ref_set().full_dir();
+  for (const std::string& file : kSubsetFiles) {
+    const std::string sub = read_text(sub_dir + "/" + file), full = read_text(full_dir + "/" + file);
+    const long rows = std::lround(ref_set().kSubsetTEnd / parse_name(file).h) + 1;
+    EXPECT_EQ(std::count(sub.begin(), sub.end(), '\n'), rows + 1) << file;
+    EXPECT_TRUE(!sub.empty() && sub.back() == '\n') << file;
+    EXPECT_EQ(full.compare(0, sub.size(), sub), 0) << file;
+  }
+  std::istringstream sub(read_text(sub_dir + "/scenarios.json")), full(read_text(full_dir + "/scenarios.json"));
+  std::string s, f;
+  int lines = 0;
+  while (std::getline(sub, s)) {
+    ++lines;
+    bool found = false;
+    while (!found && std::getline(full, f)) found = f == s;
+    ASSERT_TRUE(found) << "subset scenarios.json line " << lines << " is not in the full one (in order): " << s;
+  }
+  EXPECT_GT(lines, 100);
+}
+
 TEST(ReferenceFiles, ScenarioCurrentsMatchScenariosJson) {
   const std::string json = read_text(reference_dir() + "/scenarios.json");
   ASSERT_FALSE(json.empty());
+  std::vector<std::string> scenarios;  // those of the files in use (the full set: all 7)
+  for (const std::string& file : reference_files()) scenarios.push_back(parse_name(file).scenario);
   for (const auto& [scenario, cur] : kCurrents) {
+    if (!std::count(scenarios.begin(), scenarios.end(), scenario)) continue;
     const Current c = scenario_current(json, scenario);
     EXPECT_EQ(c.V_c, cur.V_c) << scenario;
     EXPECT_EQ(c.beta_c_deg, cur.beta_c_deg) << scenario;
@@ -180,9 +230,10 @@ TEST_P(ReferenceReplay, DoubleAndFloatMatchTheReference) {
   const Current cur = scenario_current(read_text(reference_dir() + "/scenarios.json"), info.scenario);
 
   const otter::Trajectory ref = otter::read_trajectory_csv(reference_dir() + "/" + file);
-  ASSERT_EQ(ref.rows.size(), info.h == 0.02 ? 3001u : 1201u);
+  // Full set: 3001 rows at h = 0.02, 1201 at 0.05 (60 s); subset: 1001 and 401 (20 s).
+  ASSERT_EQ(ref.rows.size(), static_cast<std::size_t>(std::lround(ref_set().t_end / info.h)) + 1);
   EXPECT_NEAR(otter::trajectory_step(ref), info.h, 1e-15);
-  EXPECT_NEAR(ref.rows.back().t, 60.0, 1e-9);
+  EXPECT_NEAR(ref.rows.back().t, ref_set().t_end, 1e-9);
 
   otter::ReplayOptions opts;
   opts.V_c = cur.V_c;
@@ -210,7 +261,7 @@ TEST_P(ReferenceReplay, DoubleAndFloatMatchTheReference) {
   g_worst.update(ef, file, g_worst.f, g_worst.f_file);
   ++g_files_done;
 
-  // Double: every state within 1e-9 over the whole 60 s.
+  // Double: every state within 1e-9 over the whole file (60 s; the subset: 20 s).
   for (int c = 4; c < otter::kNumTrajectoryColumns; ++c)
     EXPECT_LE(ed.col[c], 1e-9) << "double, column " << otter::kTrajectoryColumns[c] << ";" << worst_columns(ed);
   // Float: 2e-3 m and 1e-3 rad (spec §10 measured 1.1e-3 m and 3.4e-4 rad with its own float32

@@ -26,4 +26,25 @@ inline std::string slurp(const std::filesystem::path& p) {
   return ss.str();
 }
 
+// The Otter reference trajectories the tests replay: the full set in
+// OTTER_SHARED_DIR/reference/otter (28 files of 60 s) when that folder exists, else the in-tree
+// subset in OTTER_TEST_DATA_DIR/reference/otter (6 of them cut to their first 20 s; its README.md).
+struct ReferenceSet {
+  std::string dir;
+  bool full;     // the shared full set, not the in-tree subset
+  double t_end;  // s, t of the last row of every file
+  static constexpr double kFullTEnd = 60.0, kSubsetTEnd = 20.0;
+  std::string describe() const {
+    return (full ? "full set, " : "in-tree subset (no full set at " + full_dir() + "), ") + dir;
+  }
+  static std::string full_dir() { return std::string(OTTER_SHARED_DIR) + "/reference/otter"; }
+  static std::string subset_dir() { return std::string(OTTER_TEST_DATA_DIR) + "/reference/otter"; }
+};
+inline const ReferenceSet& reference_set() {
+  static const ReferenceSet s = std::filesystem::is_directory(ReferenceSet::full_dir())
+                                    ? ReferenceSet{ReferenceSet::full_dir(), true, ReferenceSet::kFullTEnd}
+                                    : ReferenceSet{ReferenceSet::subset_dir(), false, ReferenceSet::kSubsetTEnd};
+  return s;
+}
+
 }  // namespace otter::test_util
