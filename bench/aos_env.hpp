@@ -253,7 +253,8 @@ class AosDockingEnv {
       in.x0 = s.uniform(0, c.x0_min, c.x0_max);
       in.y0 = s.uniform(1, c.y0_min, c.y0_max);
       const double span = task::deg2rad(c.psi0_span_deg);
-      in.psi0 = in.y0 < 0 ? s.uniform(2, tc_.psi_d - span, tc_.psi_d) : s.uniform(2, tc_.psi_d, tc_.psi_d + span);
+      const task::Range psi0 = task::psi0_range(tc_.psi_d, span, c.psi0_by_side, in.y0);
+      in.psi0 = s.uniform(2, psi0.lo, psi0.hi);
       in.u0 = s.uniform(3, c.u0_min, c.u0_max);
       if (cfg_.current.enabled) {
         in.V_c = s.uniform(4, cfg_.current.speed_min, cfg_.current.speed_max);

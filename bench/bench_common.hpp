@@ -35,7 +35,8 @@ inline VesselState initial_state(const TaskConfig& c, const Equilibrium& eq, std
   v.eta[3] = eq.phi;
   v.eta[4] = eq.theta;
   const double psi_d = task::deg2rad(c.world.psi_d_deg), span = task::deg2rad(c.init.psi0_span_deg);
-  v.eta[5] = v.eta[1] < 0 ? s.uniform(2, psi_d - span, psi_d) : s.uniform(2, psi_d, psi_d + span);
+  const task::Range psi0 = task::psi0_range(psi_d, span, c.init.psi0_by_side, v.eta[1]);
+  v.eta[5] = s.uniform(2, psi0.lo, psi0.hi);
   v.nu[0] = s.uniform(3, c.init.u0_min, c.init.u0_max);
   V_c = s.uniform(4, c.current.speed_min, c.current.speed_max);
   beta_c = task::deg2rad(s.uniform(5, c.current.dir_min_deg, c.current.dir_max_deg));

@@ -66,6 +66,7 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(init, psi0_span_deg, nonneg);
   OTTER_F(init, u0_min, any);
   OTTER_F(init, u0_max, any);
+  OTTER_F(init, psi0_by_side, any);
 
   OTTER_F(current, enabled, any);
   OTTER_F(current, speed_min, nonneg);
@@ -110,6 +111,7 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(reward, e_d_near, nonneg);
   OTTER_F(reward, dock_bonus, any);
   OTTER_F(reward, fail_penalty, any);
+  OTTER_F(reward, time_base_s, nonneg);
 
   OTTER_F(dock, e_d_max, positive);
   OTTER_F(dock, x_min, any);
@@ -130,6 +132,7 @@ void visit_learner(V&& v, C&... cs) {
   OTTER_F(ppo, adam_eps, positive);
   OTTER_F(ppo, gamma, gamma);
   OTTER_F(ppo, gae_lambda, unit);
+  OTTER_F(ppo, time_base_s, nonneg);
   OTTER_F(ppo, steps_per_env, at_least_1);
   OTTER_F(ppo, epochs, at_least_1);
   OTTER_F(ppo, minibatches, at_least_1);
@@ -165,14 +168,14 @@ void visit_run(V&& v, C&... cs) {
 #if defined(__GLIBCXX__) && defined(__LP64__)
 static_assert(sizeof(SimConfig) == 24, "update visit_task()");
 static_assert(sizeof(WorldConfig) == 7 * 8, "update visit_task()");
-static_assert(sizeof(InitConfig) == 7 * 8, "update visit_task()");
+static_assert(sizeof(InitConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(CurrentConfig) == 5 * 8, "update visit_task()");
 static_assert(sizeof(SensorConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(ObsConfig) == 9 * 8, "update visit_task()");
-static_assert(sizeof(RewardConfig) == 17 * 8, "update visit_task()");
+static_assert(sizeof(RewardConfig) == 18 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 5 * 8, "update visit_task()");
-static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 56 + 40 + 64 + 72 + 136 + 40, "update visit_task()");
-static_assert(sizeof(PPOConfig) == 232, "update visit_learner()");
+static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 40 + 64 + 72 + 144 + 40, "update visit_task()");
+static_assert(sizeof(PPOConfig) == 240, "update visit_learner()");
 static_assert(sizeof(TrainConfig) == 48, "update visit_learner()");
 #endif
 
@@ -515,6 +518,8 @@ struct Checker {
     // Every minibatch needs at least one sample of the train.envs x ppo.steps_per_env batch.
     order("ppo.minibatches", c.ppo.minibatches, Cmp::le, "train.envs * ppo.steps_per_env",
           static_cast<double>(c.train.envs) * c.ppo.steps_per_env);
+    if (c.train.total_steps == 0 && !(c.train.minutes > 0))
+      fail("train.total_steps", "0 (no step limit) needs a time limit, train.minutes > 0", "train.minutes");
   }
 };
 
@@ -645,6 +650,16 @@ bool operator==(const RunConfig& a, const RunConfig& b) {
   Equal e;
   visit_run(e, a, b);
   return e.eq;
+}
+
+double step_gamma(const PPOConfig& p, double h) {
+  return p.time_base_s > 0 ? std::pow(p.gamma, h / p.time_base_s) : p.gamma;
+}
+double step_lambda(const PPOConfig& p, double h) {
+  return p.time_base_s > 0 ? std::pow(p.gae_lambda, h / p.time_base_s) : p.gae_lambda;
+}
+double step_log_std_init(const PPOConfig& p, double h) {
+  return p.time_base_s > 0 ? p.log_std_init + 0.5 * std::log(p.time_base_s / h) : p.log_std_init;
 }
 
 }  // namespace otter

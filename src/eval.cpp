@@ -167,7 +167,8 @@ Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskCon
       Scenario e;
       e.init.x0 = r.uniform(0, c.x0_min, c.x0_max);
       e.init.y0 = r.uniform(1, c.y0_min, c.y0_max);
-      e.init.psi0 = rad(e.init.y0 < 0 ? r.uniform(2, psi_d - span, psi_d) : r.uniform(2, psi_d, psi_d + span));
+      const task::Range psi0 = task::psi0_range(psi_d, span, c.psi0_by_side, e.init.y0);
+      e.init.psi0 = rad(r.uniform(2, psi0.lo, psi0.hi));
       e.init.u0 = r.uniform(3, c.u0_min, c.u0_max);
       if (given) {
         e.init.V_c = V;

@@ -133,6 +133,8 @@ TEST(ShippedConfigs, Case3DvlMatchesTheSpec) {
   EXPECT_EQ(t.init.psi0_span_deg, 30.0);
   EXPECT_EQ(t.init.u0_min, 0.8);
   EXPECT_EQ(t.init.u0_max, 1.2);
+  // Project choice: the whole psi0 range on either side (the thesis-case2 test's space), not eq. 6.3.
+  EXPECT_FALSE(t.init.psi0_by_side);
   // §3
   EXPECT_TRUE(t.current.enabled);
   EXPECT_EQ(t.current.speed_min, 0.0);
@@ -158,6 +160,8 @@ TEST(ShippedConfigs, Case3DvlMatchesTheSpec) {
   EXPECT_EQ(r.u_d_far, 1.0);
   EXPECT_EQ(r.u_d_near, 0.2);
   EXPECT_EQ(r.e_d_near, 3.0);
+  // Project choice: shaping per 0.05 s of simulated time (the same as per step at h = 0.05).
+  EXPECT_EQ(r.time_base_s, 0.05);
   EXPECT_EQ(r.dock_bonus, 300.0);
   EXPECT_EQ(r.fail_penalty, -200.0);
   // §8
@@ -191,6 +195,20 @@ TEST(ShippedConfigs, CasesDifferExactlyWhereTheSpecSays) {
   case1.reward.C_n = 2.0;  // row 1
   case1.reward.alpha = 0.5;
   EXPECT_EQ(load_task_config(config_path("case1.toml")), case1);
+}
+
+// configs/thesis_task.toml after a case file gives the thesis's exact task: it undoes the
+// project's two choices and nothing else.
+TEST(ShippedConfigs, ThesisTaskOverlayRestoresTheThesisTask) {
+  for (const char* name : {"case1.toml", "case2.toml", "case3_dvl.toml", "case3_unknown.toml"}) {
+    const RunConfig project = load_run_config(config_path(name));
+    const RunConfig thesis = load_run_config_files({config_path(name), config_path("thesis_task.toml")});
+    RunConfig expected = project;
+    expected.task.init.psi0_by_side = true;
+    expected.task.reward.time_base_s = 0.0;
+    EXPECT_EQ(thesis, expected) << name;
+    EXPECT_NE(project, thesis) << name;
+  }
 }
 
 TEST(ShippedConfigs, PpoThesisHoldsTheThesisSettings) {
@@ -357,9 +375,36 @@ TEST(Validation, MoreMinibatchesThanSamplesNamesTheKeys) {
   EXPECT_NO_THROW(parse_run_config("[train]\nenvs = 2\n[ppo]\nsteps_per_env = 4\nminibatches = 8\n"));
 }
 
+TEST(Validation, NoStepLimitNeedsATimeLimit) {
+  expect_contains(parse_error("[train]\ntotal_steps = 0\n"), {"x.toml:2: train.total_steps:", "train.minutes > 0"});
+  EXPECT_NO_THROW(parse_run_config("[train]\ntotal_steps = 0\nminutes = 5\n"));
+}
+
+// ppo.time_base_s: 0 keeps gamma, lambda and the initial noise per step; > 0 turns them into
+// per-step values with the same discount and noise per second at every control period.
+TEST(TimeBase, LearnerSettingsGiveTheSameHorizonAndNoisePerSecond) {
+  PPOConfig p;
+  p.gamma = 0.99;
+  p.gae_lambda = 0.95;
+  EXPECT_EQ(step_gamma(p, 0.02), 0.99);
+  EXPECT_EQ(step_lambda(p, 0.02), 0.95);
+  p.time_base_s = 0.05;
+  EXPECT_EQ(step_gamma(p, 0.05), 0.99);
+  EXPECT_EQ(step_lambda(p, 0.05), 0.95);
+  EXPECT_NEAR(std::pow(step_gamma(p, 0.02), 50), std::pow(0.99, 20), 1e-12);  // one second
+  EXPECT_NEAR(std::pow(step_lambda(p, 0.02), 50), std::pow(0.95, 20), 1e-12);
+  // White noise: std^2 * h per step is the same, so a second's integral has the same variance.
+  p.log_std_init = -0.5;
+  EXPECT_EQ(step_log_std_init(p, 0.05), -0.5);
+  EXPECT_NEAR(std::exp(2 * step_log_std_init(p, 0.02)) * 0.02, std::exp(-1.0) * 0.05, 1e-15);
+  p.time_base_s = 0;
+  EXPECT_EQ(step_log_std_init(p, 0.02), -0.5);
+  expect_contains(parse_error("[ppo]\ntime_base_s = -1\n"), {"ppo.time_base_s", "must be >= 0"});
+}
+
 TEST(Validation, BoundaryValuesAreAccepted) {
   for (const char* text : {"[ppo]\ngamma = 1", "[ppo]\ngae_lambda = 0", "[ppo]\ngae_lambda = 1",
-                           "[train]\ntotal_steps = 0", "[train]\nminutes = 0", "[init]\nx0_min = 9.5",
+                           "[train]\ntotal_steps = 0\nminutes = 1", "[train]\nminutes = 0", "[init]\nx0_min = 9.5",
                            "[current]\nspeed_min = 0.5", "[init]\npsi0_span_deg = 0",
                            "[reward]\nC_adot = 0", "[train]\nseed = 9223372036854775807"}) {
     EXPECT_NO_THROW(parse_run_config(text)) << text;

@@ -39,9 +39,12 @@ struct WorldConfig {
 struct InitConfig {
   double x0_min = 5.0, x0_max = 9.5;   // [m]
   double y0_min = -4.0, y0_max = 4.0;  // [m]
-  // psi0 ~ U[psi_d - span, psi_d] if y0 < 0 else U[psi_d, psi_d + span] [deg]
+  // psi0 ~ U[psi_d - span, psi_d] if y0 < 0 else U[psi_d, psi_d + span] [deg] when psi0_by_side
+  // (eq. 6.3, the thesis's training draw), else U[psi_d - span, psi_d + span] whatever the side
+  // (the range the thesis's case-2 test covers).
   double psi0_span_deg = 30.0;
   double u0_min = 0.8, u0_max = 1.2;   // [m/s]
+  bool psi0_by_side = true;
 };
 
 // [current]: a constant ocean current per episode (§3). beta_c is the direction it flows towards.
@@ -89,6 +92,10 @@ struct RewardConfig {
   double e_d_near = 3.0;      // [m] switch for u_d and the r_epsi condition
   double dock_bonus = 300.0;  // g, paid on docking
   double fail_penalty = -200.0;  // f, paid on out of bounds or step limit
+  // 0: every shaping term is paid per control step, whatever h (the thesis). > 0: the shaping terms
+  // are given per time_base_s seconds of simulated time and each is scaled by h / time_base_s,
+  // so that one second of behaviour earns the same at every control rate (terminal g, f unscaled).
+  double time_base_s = 0.0;  // [s]
 };
 
 // [dock]: the success conditions of §8, all at once.
@@ -117,12 +124,18 @@ struct PPOConfig {
   std::vector<int> actor_hidden{64, 64};
   std::vector<int> critic_hidden{64, 64};
   std::string activation = "tanh";     // "tanh" or "relu"
-  double log_std_init = -0.5;
+  double log_std_init = -0.5;          // initial log of the action noise std (per time_base_s, below)
   double lr = 3e-4;
   bool anneal_lr = true;
   double adam_eps = 1e-5;
-  double gamma = 0.995;
-  double gae_lambda = 0.95;
+  double gamma = 0.995;                 // discount per control step, or per time_base_s (below)
+  double gae_lambda = 0.95;             // GAE lambda, on the same time base as gamma
+  // The learner's time base. 0: gamma, gae_lambda and log_std_init apply per control step, whatever
+  // h (the thesis). > 0: they are given for control steps of time_base_s seconds and converted to
+  // the task's h: gamma^(h / time_base_s) per step (likewise lambda), so the horizon in seconds is
+  // the same at every control rate, and the noise std times sqrt(time_base_s / h), so white action
+  // noise moves the vessel as much per second (its integral over a second has the same variance).
+  double time_base_s = 0.05;            // [s] (the cases' 20 Hz; 0 = per step)
   int steps_per_env = 64;               // rollout length per iteration
   int epochs = 4;
   // 16 minibatches of 16384 samples: in wall time, 4 x 16 reached 90 % held-out success about twice
@@ -146,8 +159,12 @@ struct TrainConfig {
   int envs = 4096;
   std::uint64_t seed = 1;
   int threads = 0;                  // 0 = all cores
+  // Budgets: the run stops at the first limit reached; the learning-rate schedule spans the budget
+  // (annealed by the larger of the two fractions used). total_steps = 0: no step limit (then
+  // minutes must be > 0). minutes = 0: no time limit. minutes counts training wall time summed
+  // over resumed runs, so a run limited by time is not bit-reproducible; a step budget is.
   std::int64_t total_steps = 200'000'000;
-  double minutes = 0.0;             // > 0: stop after this wall time (whichever comes first)
+  double minutes = 0.0;             // [min]
   int checkpoint_every = 10;        // iterations
   int log_every = 1;                // iterations
 };
@@ -196,5 +213,11 @@ inline bool operator!=(const TaskConfig& a, const TaskConfig& b) { return !(a ==
 inline bool operator!=(const RunConfig& a, const RunConfig& b) { return !(a == b); }
 
 const char* to_string(PropellerModel p);
+
+// The learner's per-control-step discount, GAE lambda and initial log-std for a control period
+// h [s] (ppo.time_base_s).
+double step_gamma(const PPOConfig& p, double h);
+double step_lambda(const PPOConfig& p, double h);
+double step_log_std_init(const PPOConfig& p, double h);
 
 }  // namespace otter

@@ -60,8 +60,12 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.y_min = c.world.y_min;
   t.y_max = c.world.y_max;
   const RewardConfig& r = c.reward;
-  t.C_ed = r.C_ed; t.C_edd = r.C_edd; t.K = r.K; t.C_epsi = r.C_epsi; t.C_u = r.C_u; t.C_n = r.C_n;
-  t.C_adot = r.C_adot; t.s_ed = r.s_ed; t.s_epsi = r.s_epsi; t.s_u = r.s_u; t.alpha = r.alpha;
+  // Every shaping term is linear in its amplitude, so the time base of reward.time_base_s is
+  // folded into the amplitudes (k = 1 exactly for the thesis's per-step shaping).
+  const double k = r.time_base_s > 0 ? c.sim.h / r.time_base_s : 1.0;
+  t.C_ed = k * r.C_ed; t.C_edd = k * r.C_edd; t.K = r.K; t.C_epsi = k * r.C_epsi; t.C_u = k * r.C_u;
+  t.C_n = k * r.C_n; t.C_adot = k * r.C_adot; t.s_ed = r.s_ed; t.s_epsi = r.s_epsi; t.s_u = r.s_u;
+  t.alpha = k * r.alpha;
   t.beta = r.beta; t.u_d_far = r.u_d_far; t.u_d_near = r.u_d_near; t.e_d_near = r.e_d_near;
   t.dock_bonus = r.dock_bonus; t.fail_penalty = r.fail_penalty;
   t.dock_e_d_max = c.dock.e_d_max;
@@ -80,6 +84,17 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.beta_center = deg2rad(o.current_dir_center_deg);
   t.inv_beta = 1.0 / deg2rad(o.current_dir_scale_deg);
   return t;
+}
+
+// The range of the initial heading psi0 for a start at y0 (§2), in the unit of psi_d and span:
+// eq. 6.3 (by_side: [psi_d - span, psi_d] if y0 < 0 else [psi_d, psi_d + span]), or the whole
+// [psi_d - span, psi_d + span] whatever the side.
+struct Range {
+  double lo, hi;
+};
+inline Range psi0_range(double psi_d, double span, bool by_side, double y0) {
+  if (!by_side) return {psi_d - span, psi_d + span};
+  return y0 < 0 ? Range{psi_d - span, psi_d} : Range{psi_d, psi_d + span};
 }
 
 // Distance and heading errors of a pose: x~ = x - x_d, e_d = |(x~, y~)|, e_psi = ssa(psi_d - psi).
