@@ -34,6 +34,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <limits>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -83,19 +84,30 @@ std::string clock_str(double s) {
   return buf;
 }
 
-std::string iteration_line(const IterationMetrics& m) {
-  char buf[256];
+// Which limit ends the run, as said at its start.
+std::string budget_text(const TrainConfig& t) {
+  const std::string steps = human(static_cast<double>(t.total_steps)) + " env steps";
+  char mins[32];
+  std::snprintf(mins, sizeof mins, "%g min", t.minutes);
+  if (t.total_steps > 0 && t.minutes > 0)
+    return "stops at " + steps + " or " + mins + " of training, whichever comes first (learning rate annealed over the first)";
+  if (t.total_steps > 0) return "stops at " + steps + " (learning rate annealed over them)";
+  return std::string("stops after ") + mins + " of training (time budget; learning rate annealed over it; not bit-reproducible)";
+}
+
+std::string iteration_line(const IterationMetrics& m, double progress, double eta_s) {
+  char buf[320];
   auto opt = [](double v, const char* f) {
     if (std::isnan(v)) return std::string("-");
     char b[32];
     std::snprintf(b, sizeof b, f, v);
     return std::string(b);
   };
-  std::snprintf(buf, sizeof buf, "it %5ld | %8s steps | %6s sps | ret %8s | success %6s (%ld ep) | len %6s | kl %.4f | ev %5.2f | %s",
+  std::snprintf(buf, sizeof buf, "it %5ld | %8s steps | %6s sps | ret %8s | success %6s (%ld ep) | len %6s | kl %.4f | ev %5.2f | %s | %5.1f%% left %s",
                 static_cast<long>(m.iteration), human(static_cast<double>(m.global_step)).c_str(), human(m.sps).c_str(),
                 opt(m.mean_return, "%.1f").c_str(), opt(100 * m.success_rate, "%.1f%%").c_str(),
                 static_cast<long>(m.episodes), opt(m.mean_length, "%.0f").c_str(), m.update.approx_kl,
-                m.update.explained_variance, clock_str(m.wall_s).c_str());
+                m.update.explained_variance, clock_str(m.wall_s).c_str(), 100 * std::min(progress, 1.0), clock_str(eta_s).c_str());
   return buf;
 }
 
@@ -136,7 +148,10 @@ int main(int argc, char** argv) {
   app.add_option("--config", o.configs, "TOML config file (repeatable, merged in order), e.g. configs/case2.toml");
   app.add_option("--set", o.sets, "override one key, TOML value syntax: --set ppo.lr=1e-4 (repeatable)");
   app.add_option("--total-steps", o.total_steps, "stop after this many env steps (train.total_steps)")->check(CLI::PositiveNumber);
-  app.add_option("--minutes", o.minutes, "stop after this many minutes of wall time of this process (train.minutes)")->check(CLI::NonNegativeNumber);
+  app.add_option("--minutes", o.minutes,
+                 "time budget: stop after this many minutes of training, summed over resumes (train.minutes); without "
+                 "--total-steps it lifts the step limit, so the learning-rate schedule spans the minutes")
+      ->check(CLI::NonNegativeNumber);
   app.add_option("--seed", o.seed, "run seed (train.seed)")->check(CLI::NonNegativeNumber);
   app.add_option("--threads", o.threads, "learner worker threads (train.threads; 0 = all cores)")->check(CLI::NonNegativeNumber);
   app.add_option("--run-dir", o.run_dir, "run directory (default runs/<timestamp>)");
@@ -168,6 +183,8 @@ int main(int argc, char** argv) {
     // Stop criteria and threads may change on resume (note: total_steps also sets the LR schedule).
     if (o.total_steps > 0) cfg.train.total_steps = o.total_steps;
     if (o.minutes >= 0) cfg.train.minutes = o.minutes;
+    // A time budget alone spans the whole schedule (no hidden step limit ends it first).
+    if (o.minutes > 0 && o.total_steps <= 0) cfg.train.total_steps = 0;
     if (o.threads >= 0) cfg.train.threads = o.threads;
     validate(cfg);
   } catch (const std::exception& e) {
@@ -192,10 +209,8 @@ int main(int argc, char** argv) {
       write_file_atomic(metrics.string(), metrics_csv_header() + "\n");
     }
     write_file_atomic((run_dir / "config.toml").string(), to_toml(cfg));
-    std::fprintf(stderr, "otter_train: task %s, %d envs x %d steps per iteration, %s steps planned%s, seed %lu, %s\n  run dir %s\n",
-                 cfg.task.name.c_str(), cfg.train.envs, cfg.ppo.steps_per_env,
-                 human(static_cast<double>(cfg.train.total_steps)).c_str(),
-                 cfg.train.minutes > 0 ? (" or " + std::to_string(cfg.train.minutes) + " min").c_str() : "",
+    std::fprintf(stderr, "otter_train: task %s, %d envs x %d steps per iteration, %s, seed %lu, %s\n  run dir %s\n",
+                 cfg.task.name.c_str(), cfg.train.envs, cfg.ppo.steps_per_env, budget_text(cfg.train).c_str(),
                  static_cast<unsigned long>(cfg.train.seed),
                  ("learner workers " + std::to_string(threads) + ", env threads " + std::to_string(kTrainingEnvThreads) + ", " + thread_info()).c_str(),
                  run_dir.string().c_str());
@@ -218,12 +233,11 @@ int main(int argc, char** argv) {
       }
       last_saved = tr.iteration();
     };
-    std::string stop_reason = "reached train.total_steps";
+    std::string stop_reason;
     while (true) {
-      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
-      if (tr.finished()) break;
-      if (cfg.train.minutes > 0 && elapsed >= 60 * cfg.train.minutes) {
-        stop_reason = "reached train.minutes";
+      if (tr.finished()) {
+        const bool by_steps = cfg.train.total_steps > 0 && tr.global_step() >= cfg.train.total_steps;
+        stop_reason = by_steps ? "reached train.total_steps" : "reached train.minutes";
         break;
       }
       if (g_signal) {
@@ -241,24 +255,24 @@ int main(int argc, char** argv) {
       }
       csv << metrics_csv_row(m) << '\n' << std::flush;
       const double run_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+      // Progress towards the budget and the time left: steps at this process's mean speed, or the
+      // time budget, whichever ends the run first.
+      const double speed = static_cast<double>(tr.global_step() - step0) / std::max(run_s, 1e-9);
+      double eta = std::numeric_limits<double>::infinity();
+      if (cfg.train.total_steps > 0)
+        eta = static_cast<double>(cfg.train.total_steps - tr.global_step()) / std::max(speed, 1e-9);
+      if (cfg.train.minutes > 0) eta = std::min(eta, 60 * cfg.train.minutes - tr.wall_s());
+      eta = std::max(eta, 0.0);
+      const double frac = std::min(1.0, std::max(0.0, tr.progress()));
       if (tty) std::fputs("\r\033[K", stderr);
-      if (m.iteration % std::max(1, cfg.train.log_every) == 0) std::fprintf(stderr, "%s\n", iteration_line(m).c_str());
+      if (m.iteration % std::max(1, cfg.train.log_every) == 0)
+        std::fprintf(stderr, "%s\n", iteration_line(m, frac, eta).c_str());
       if (tr.iteration() % every == 0) save(tr.iteration() % (10 * every) == 0);
       if (tty) {
-        // Progress bar with ETA (steps at this process's mean speed, or the time budget).
-        const double frac_steps = static_cast<double>(tr.global_step()) / static_cast<double>(cfg.train.total_steps);
-        const double speed = static_cast<double>(tr.global_step() - step0) / std::max(run_s, 1e-9);
-        double eta = static_cast<double>(cfg.train.total_steps - tr.global_step()) / std::max(speed, 1e-9);
-        double frac = frac_steps;
-        if (cfg.train.minutes > 0) {
-          const double left = 60 * cfg.train.minutes - run_s;
-          if (left < eta) eta = left, frac = std::max(frac, run_s / (60 * cfg.train.minutes));
-        }
-        frac = std::min(1.0, std::max(0.0, frac));
         const int width = 30, fill = static_cast<int>(frac * width);
-        std::fprintf(stderr, "[%s%s] %5.1f%% %s/%s steps, %s sps, ETA %s", std::string(fill, '#').c_str(),
+        std::fprintf(stderr, "[%s%s] %5.1f%% %s steps, %s sps, ETA %s", std::string(fill, '#').c_str(),
                      std::string(width - fill, '.').c_str(), 100 * frac, human(static_cast<double>(tr.global_step())).c_str(),
-                     human(static_cast<double>(cfg.train.total_steps)).c_str(), human(speed).c_str(), clock_str(eta).c_str());
+                     human(speed).c_str(), clock_str(eta).c_str());
       }
     }
     if (tty) std::fputs("\r\033[K", stderr);

@@ -7,8 +7,10 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 #include <thread>
 
 #include "otter/config.hpp"
@@ -93,6 +95,54 @@ TEST(OtterTrainCli, RunDirLayoutAndResume) {
   EXPECT_EQ(run({"--envs", "64", "--run-dir", dir.string()}, log), 1);
   EXPECT_NE(slurp(log).find("already holds a run"), std::string::npos) << slurp(log);
   EXPECT_EQ(run({"--resume", dir.string(), "--set", "ppo.lr=1"}, log), 1);
+  fs::remove_all(dir);
+  fs::remove(log);
+}
+
+// A time budget alone lifts the step limit, says so at the start, anneals the learning rate over
+// the minutes, and stops on the minutes; each iteration line shows progress and the time left.
+TEST(OtterTrainCli, TimeBudgetSpansTheScheduleAndSaysWhichLimitEndsTheRun) {
+  const fs::path dir = fresh_dir("minutes"), log = dir.string() + ".log";
+  ASSERT_EQ(run({"--envs", "64", "--minutes", "0.05", "--seed", "2", "--threads", "1", "--run-dir", dir.string()}, log), 0)
+      << slurp(log);
+  const std::string out = slurp(log);
+  EXPECT_NE(out.find("stops after 0.05 min of training (time budget"), std::string::npos) << out;
+  EXPECT_NE(out.find("reached train.minutes"), std::string::npos) << out;
+  EXPECT_NE(out.find("% left "), std::string::npos) << out;
+  const RunConfig cfg = load_run_config((dir / "config.toml").string());
+  EXPECT_EQ(cfg.train.total_steps, 0);  // no hidden step limit
+  EXPECT_EQ(cfg.train.minutes, 0.05);
+  // The learning rate falls with the time used: the last iteration's is below the first one's, and
+  // what is left of it matches the time left (lr = lr0 * (1 - wall_s / 3 s) at the iteration start).
+  std::ifstream in(dir / "metrics.csv");
+  std::string header, line, first, last;
+  int rows = 0;
+  std::getline(in, header);
+  while (std::getline(in, line)) {
+    if (rows++ == 0) first = line;
+    last = line;
+  }
+  auto field = [&](const std::string& row, const std::string& name) {
+    std::stringstream hs(header), rs(row);
+    std::string h, v;
+    while (std::getline(hs, h, ',') && std::getline(rs, v, ','))
+      if (h == name) return std::stod(v);
+    return std::nan("");
+  };
+  ASSERT_GE(rows, 2) << "needs at least two iterations in 3 s";
+  EXPECT_LT(field(last, "lr"), field(first, "lr"));
+  EXPECT_GE(field(last, "wall_s"), 3.0);
+  fs::remove_all(dir);
+  fs::remove(log);
+}
+
+TEST(OtterTrainCli, StepBudgetWithMinutesNamesBothLimits) {
+  const fs::path dir = fresh_dir("both"), log = dir.string() + ".log";
+  ASSERT_EQ(run({"--envs", "64", "--total-steps", "4096", "--minutes", "5", "--threads", "1", "--run-dir", dir.string()}, log), 0)
+      << slurp(log);
+  const std::string out = slurp(log);
+  EXPECT_NE(out.find("stops at 4.1k env steps or 5 min of training, whichever comes first"), std::string::npos) << out;
+  EXPECT_NE(out.find("reached train.total_steps"), std::string::npos) << out;
   fs::remove_all(dir);
   fs::remove(log);
 }

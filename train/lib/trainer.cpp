@@ -73,14 +73,14 @@ std::string fmt(double v, int prec = 6) {
 
 }  // namespace
 
-NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim) {
+NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h) {
   NetSpec s;
   s.obs_dim = obs_dim;
   s.act_dim = act_dim;
   s.actor_hidden = p.actor_hidden;
   s.critic_hidden = p.critic_hidden;
   s.activation = p.activation;
-  s.log_std_init = p.log_std_init;
+  s.log_std_init = h > 0 ? step_log_std_init(p, h) : p.log_std_init;
   return s;
 }
 
@@ -114,29 +114,40 @@ Trainer::Trainer(const RunConfig& cfg, VecEnv& env)
       T_(cfg.ppo.steps_per_env),
       obs_dim_(env.obs_dim()),
       act_dim_(env.act_dim()),
-      model_(net_spec(cfg.ppo, obs_dim_, act_dim_), mix_seed(cfg.train.seed, kInitStream, 0)),
+      model_(net_spec(cfg.ppo, obs_dim_, act_dim_, cfg.task.sim.h), mix_seed(cfg.train.seed, kInitStream, 0)),
       updater_(model_, cfg.ppo, resolve_threads(cfg.train.threads)),
       obs_norm_(obs_dim_, cfg.ppo.norm_obs, cfg.ppo.obs_clip),
-      rew_scale_(N_, cfg.ppo.gamma, cfg.ppo.norm_reward, cfg.ppo.reward_clip),
+      rew_scale_(N_, step_gamma(cfg.ppo, cfg.task.sim.h), cfg.ppo.norm_reward, cfg.ppo.reward_clip),
       buf_(T_, N_, obs_dim_, act_dim_),
+      gamma_(step_gamma(cfg.ppo, cfg.task.sim.h)),
+      lambda_(step_lambda(cfg.ppo, cfg.task.sim.h)),
       start_(std::chrono::steady_clock::now()) {
   const auto& p = cfg.ppo;
   if (p.epochs < 1 || p.minibatches < 1) throw std::invalid_argument("ppo.epochs and ppo.minibatches must be >= 1");
   if (!(p.gamma > 0 && p.gamma <= 1) || !(p.gae_lambda >= 0 && p.gae_lambda <= 1))
     throw std::invalid_argument("ppo.gamma must be in (0, 1] and ppo.gae_lambda in [0, 1]");
   const std::int64_t batch = static_cast<std::int64_t>(T_) * N_;
-  planned_iters_ = std::max<std::int64_t>(1, (cfg.train.total_steps + batch - 1) / batch);
+  if (cfg.train.total_steps > 0) planned_iters_ = std::max<std::int64_t>(1, (cfg.train.total_steps + batch - 1) / batch);
+  else if (!(cfg.train.minutes > 0))
+    throw std::invalid_argument("train.total_steps = 0 (no step limit) needs train.minutes > 0");
   env_obs_ = torch::from_blob(const_cast<float*>(env.obs()), {N_, obs_dim_}, torch::kFloat32);
   env_final_obs_ = torch::from_blob(const_cast<float*>(env.final_obs()), {N_, obs_dim_}, torch::kFloat32);
   env_.reset(cfg.train.seed);
   obs_norm_.update(env_obs_);  // every raw observation enters the statistics once, when first seen
 }
 
+double Trainer::progress() const {
+  double f = 0.0;
+  if (planned_iters_ > 0) f = static_cast<double>(iteration_) / static_cast<double>(planned_iters_);
+  if (cfg_.train.minutes > 0) f = std::max(f, wall_s_ / (60.0 * cfg_.train.minutes));
+  return f;
+}
+
 double Trainer::current_lr() const {
   if (!cfg_.ppo.anneal_lr) return cfg_.ppo.lr;
-  // Linear annealing to 0 over the planned iterations (detail 1.4).
-  const double frac = 1.0 - static_cast<double>(iteration_) / static_cast<double>(planned_iters_);
-  return cfg_.ppo.lr * std::max(frac, 0.0);
+  // Linear annealing to 0 over the budget (detail 1.4): the planned iterations, or the time limit
+  // when that comes first.
+  return cfg_.ppo.lr * std::max(1.0 - progress(), 0.0);
 }
 
 void Trainer::rollout(IterationMetrics& m) {
@@ -233,7 +244,7 @@ IterationMetrics Trainer::iterate() {
   const double lr = current_lr();
   rollout(m);
   const auto tg = clock::now();
-  compute_gae(buf_, cfg_.ppo.gamma, cfg_.ppo.gae_lambda, cfg_.ppo.bootstrap_truncated);
+  compute_gae(buf_, gamma_, lambda_, cfg_.ppo.bootstrap_truncated);
   const auto t1 = clock::now();
   try {
     m.update = updater_.update(buf_, lr, gen);

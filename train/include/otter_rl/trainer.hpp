@@ -31,8 +31,9 @@ constexpr std::uint64_t kInitStream = 1, kIterStream = 2, kEnvResetStream = 3;
 // SplitMix64-based hash of (seed, stream, counter).
 std::uint64_t mix_seed(std::uint64_t seed, std::uint64_t stream, std::uint64_t counter);
 
-// The networks that the learner settings describe, for obs_dim inputs and act_dim actions.
-NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim);
+// The networks that the learner settings describe, for obs_dim inputs and act_dim actions, and
+// a task with control period h [s] (0: log_std_init as given, ignoring ppo.time_base_s).
+NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h = 0.0);
 
 // One training iteration's report.
 struct IterationMetrics {
@@ -69,9 +70,15 @@ class Trainer {
 
   std::int64_t iteration() const { return iteration_; }
   std::int64_t global_step() const { return global_step_; }
-  std::int64_t planned_iterations() const { return planned_iters_; }  // from train.total_steps
-  bool finished() const { return global_step_ >= cfg_.train.total_steps; }
+  std::int64_t planned_iterations() const { return planned_iters_; }  // from train.total_steps (0: none)
+  // Fraction of the budget used, in [0, 1+): the larger of global_step / train.total_steps and
+  // wall_s / train.minutes (each only when that limit is set). The learning rate anneals over it.
+  double progress() const;
+  bool finished() const { return progress() >= 1.0; }
   double current_lr() const;
+  double wall_s() const { return wall_s_; }  // training wall time summed over resumed runs [s]
+  double gamma() const { return gamma_; }    // per control step (ppo.time_base_s applied)
+  double gae_lambda() const { return lambda_; }
 
   // Complete state as named tensors (see trainer.cpp for the names) and back. load checks the
   // layout first (names every missing/extra tensor). Returns false if the env could not be
@@ -98,7 +105,8 @@ class Trainer {
   RewardScaler rew_scale_;
   RolloutBuffer buf_;
   torch::Tensor env_obs_, env_final_obs_;  // from_blob views of the env's buffers
-  std::int64_t iteration_ = 0, global_step_ = 0, planned_iters_ = 1;
+  double gamma_, lambda_;  // per control step
+  std::int64_t iteration_ = 0, global_step_ = 0, planned_iters_ = 0;
   double wall_offset_ = 0;  // wall time of the runs before a resume [s]
   double wall_s_ = 0;       // wall time at the end of the last iteration [s] (checkpointed)
   std::chrono::steady_clock::time_point start_;
