@@ -1,0 +1,85 @@
+#!/usr/bin/env bash
+# Regenerate a shipped policy from scratch with its recipe, for one or more seeds, and print its
+# rows of the README's results tables (docs/training.md explains the recipes).
+#
+#   bash scripts/reproduce.sh POLICY [SEED ...]       (default seeds: 1 2 3 4 5)
+#   POLICY: case1 | case2 | case3_dvl | case3_unknown
+#
+# Per seed: otter_train with the recipe into $OUT/POLICY/seed_S (skipped when that run already
+# finished), then deterministic otter_eval of its final checkpoint on the policy's thesis suite,
+# `random` (the suite's default seed 1), `current-grid` (case 3), and 1000 fresh random episodes
+# drawn with seed 1000 + S that no suite lists. Then tools/seed_table.py prints mean and worst
+# success over the seeds with Wilson intervals. SHIP=1 copies seed 1's checkpoint to
+# models/POLICY.pt. Environment: OUT (default runs/reproduce), BUILD_DIR (default build),
+# THREADS (learner workers, default 2: the recipe's; another count trains other bits).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
+[[ $# -ge 1 ]] || { usage >&2; exit 2; }
+[[ "$1" == "-h" || "$1" == "--help" ]] && { usage; exit 0; }
+policy="$1"
+shift
+seeds=("$@")
+[[ ${#seeds[@]} -gt 0 ]] || seeds=(1 2 3 4 5)
+build="${BUILD_DIR:-build}"
+out="${OUT:-runs/reproduce}"
+threads="${THREADS:-2}"
+
+# The recipes: task file, learner settings and budget. One line each; the README quotes them.
+case "$policy" in
+  case1)         recipe=(--config configs/case1.toml --total-steps 300000000);         suites=(thesis-7.1 random) ;;
+  case2)         recipe=(--config configs/case2.toml --total-steps 200000000);         suites=(thesis-case2 random) ;;
+  case3_dvl)     recipe=(--config configs/case3_dvl.toml --total-steps 200000000);     suites=(thesis-7.2 current-grid random) ;;
+  case3_unknown) recipe=(--config configs/case3_unknown.toml --total-steps 200000000); suites=(thesis-7.2 current-grid random) ;;
+  *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown)" >&2; exit 2 ;;
+esac
+for s in "${seeds[@]}"; do
+  [[ "$s" =~ ^[0-9]+$ ]] || { echo "reproduce.sh: seed '$s' is not a non-negative integer" >&2; exit 2; }
+done
+[[ -x "$build/otter_train" && -x "$build/otter_eval" ]] || bash scripts/build.sh >/dev/null
+
+for s in "${seeds[@]}"; do
+  dir="$out/$policy/seed_$s"
+  if grep -q "reached train.total_steps" "$dir/train.log" 2>/dev/null; then
+    echo "== $policy seed $s: already trained ($dir)"
+  else
+    [[ -d "$dir" ]] && rm -rf "$dir"  # an unfinished run: start it again from scratch
+    mkdir -p "$(dirname "$dir")"
+    echo "== $policy seed $s: otter_train ${recipe[*]} --seed $s --threads $threads"
+    # checkpoint_every=2 only keeps more checkpoints for the learning curve (same training bits).
+    "$build/otter_train" "${recipe[@]}" --seed "$s" --threads "$threads" --run-dir "$dir" \
+      --set train.checkpoint_every=2 2>"$dir.log"
+    mv "$dir.log" "$dir/train.log"
+    tail -1 "$dir/train.log"
+  fi
+  ck="$dir/checkpoints/latest.pt"
+  for suite in "${suites[@]}" random-fresh; do
+    ev="$dir/eval/$suite"
+    [[ -f "$ev/summary.json" ]] && continue
+    if [[ "$suite" == random-fresh ]]; then args=(--suite random --seed $((1000 + s))); else args=(--suite "$suite"); fi
+    "$build/otter_eval" --policy "$ck" "${args[@]}" --threads 1 --no-plots --no-trajectories --out "$ev" | head -1
+  done
+  # Time to >= 95 % held-out success: the permanent checkpoints in order, each on 1000 random
+  # episodes drawn with seed 2 (no suite's), until one reaches it.
+  if [[ ! -f "$dir/time_to_95.txt" ]]; then
+    reached="not reached"
+    for c in "$dir"/checkpoints/iter_*.pt; do
+      it=$((10#$(basename "$c" .pt | sed 's/iter_//')))
+      ev="$dir/curve/iter_$it"
+      [[ -f "$ev/summary.json" ]] || "$build/otter_eval" --policy "$c" --suite random --seed 2 --threads 1 \
+        --no-plots --no-trajectories --out "$ev" >/dev/null
+      ok=$(/usr/bin/python3 -c "import json,sys; print(int(json.load(open(sys.argv[1]))['success_rate'] >= 0.95))" "$ev/summary.json")
+      if [[ "$ok" == 1 ]]; then
+        reached=$(awk -F, -v it="$it" 'NR > 1 && $1 == it { printf "%.1f s, %d env steps, iteration %d", $3, $2, it }' "$dir/metrics.csv")
+        break
+      fi
+    done
+    echo "$reached" > "$dir/time_to_95.txt"
+  fi
+  echo "   time to >= 95 % held-out success: $(cat "$dir/time_to_95.txt")"
+done
+if [[ "${SHIP:-0}" == 1 ]]; then
+  cp "$out/$policy/seed_1/checkpoints/latest.pt" "models/$policy.pt"
+  echo "shipped models/$policy.pt (seed 1)"
+fi
+/usr/bin/python3 tools/seed_table.py "$out/$policy"
