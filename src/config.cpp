@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <map>
 #include <set>
 #include <sstream>
@@ -658,6 +659,14 @@ double step_gamma(const PPOConfig& p, double h) {
 double step_lambda(const PPOConfig& p, double h) {
   return p.time_base_s > 0 ? std::pow(p.gae_lambda, h / p.time_base_s) : p.gae_lambda;
 }
+double best_shaping_stream(const RunConfig& c) {
+  const RewardConfig& r = c.task.reward;
+  const double k = r.time_base_s > 0 ? c.task.sim.h / r.time_base_s : 1.0;  // as TaskConstants::from
+  const double r_max = k * (r.C_ed + r.C_epsi + r.C_u);
+  const double g = step_gamma(c.ppo, c.task.sim.h);
+  return g < 1 ? r_max * g / (1 - g) : std::numeric_limits<double>::infinity();
+}
+
 double step_log_std_init(const PPOConfig& p, double h) {
   return p.time_base_s > 0 ? p.log_std_init + 0.5 * std::log(p.time_base_s / h) : p.log_std_init;
 }

@@ -162,7 +162,11 @@ TEST(ShippedConfigs, Case3DvlMatchesTheSpec) {
   EXPECT_EQ(r.e_d_near, 3.0);
   // Project choice: shaping per 0.05 s of simulated time (the same as per step at h = 0.05).
   EXPECT_EQ(r.time_base_s, 0.05);
-  EXPECT_EQ(r.dock_bonus, 300.0);
+  // Project choice: g above the best shaping stream (docs/training.md); the thesis pays 300.
+  EXPECT_EQ(r.dock_bonus, 850.0);
+  RunConfig run;
+  run.task = t;
+  EXPECT_GT(r.dock_bonus, best_shaping_stream(run) + 300.0);
   EXPECT_EQ(r.fail_penalty, -200.0);
   // §8
   EXPECT_EQ(t.dock.e_d_max, 1.0);
@@ -198,7 +202,7 @@ TEST(ShippedConfigs, CasesDifferExactlyWhereTheSpecSays) {
 }
 
 // configs/thesis_task.toml after a case file gives the thesis's exact task: it undoes the
-// project's two choices and nothing else.
+// project's three choices and nothing else.
 TEST(ShippedConfigs, ThesisTaskOverlayRestoresTheThesisTask) {
   for (const char* name : {"case1.toml", "case2.toml", "case3_dvl.toml", "case3_unknown.toml"}) {
     const RunConfig project = load_run_config(config_path(name));
@@ -206,6 +210,7 @@ TEST(ShippedConfigs, ThesisTaskOverlayRestoresTheThesisTask) {
     RunConfig expected = project;
     expected.task.init.psi0_by_side = true;
     expected.task.reward.time_base_s = 0.0;
+    expected.task.reward.dock_bonus = 300.0;
     EXPECT_EQ(thesis, expected) << name;
     EXPECT_NE(project, thesis) << name;
   }
@@ -386,6 +391,7 @@ TEST(TimeBase, LearnerSettingsGiveTheSameHorizonAndNoisePerSecond) {
   PPOConfig p;
   p.gamma = 0.99;
   p.gae_lambda = 0.95;
+  p.time_base_s = 0.0;
   EXPECT_EQ(step_gamma(p, 0.02), 0.99);
   EXPECT_EQ(step_lambda(p, 0.02), 0.95);
   p.time_base_s = 0.05;
@@ -400,6 +406,20 @@ TEST(TimeBase, LearnerSettingsGiveTheSameHorizonAndNoisePerSecond) {
   p.time_base_s = 0;
   EXPECT_EQ(step_log_std_init(p, 0.02), -0.5);
   expect_contains(parse_error("[ppo]\ntime_base_s = -1\n"), {"ppo.time_base_s", "must be >= 0"});
+}
+
+// r_max gamma / (1 - gamma): 5.5 per 0.05 s at gamma 0.99 is worth 544.5, at 50 Hz as at 20 Hz.
+TEST(TimeBase, BestShapingStreamIsTheSamePerSecond) {
+  RunConfig c;
+  c.ppo.gamma = 0.99;
+  c.task.reward.time_base_s = 0.05;
+  EXPECT_NEAR(best_shaping_stream(c), 5.5 * 99, 1e-9);
+  c.task.sim.h = 0.02;  // 0.4 x the reward per step, 2.5 x the steps
+  EXPECT_NEAR(best_shaping_stream(c), 5.5 * 99, 2.0);  // discrete sums: 546.1
+  c.task.reward.time_base_s = 0.0;  // the thesis: the full amplitudes every 0.02 s
+  EXPECT_GT(best_shaping_stream(c), 1300.0);
+  c.ppo.gamma = 1.0;
+  EXPECT_TRUE(std::isinf(best_shaping_stream(c)));
 }
 
 TEST(Validation, BoundaryValuesAreAccepted) {

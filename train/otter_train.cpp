@@ -215,6 +215,11 @@ int main(int argc, char** argv) {
                  ("learner workers " + std::to_string(threads) + ", env threads " + std::to_string(kTrainingEnvThreads) + ", " + thread_info()).c_str(),
                  run_dir.string().c_str());
 
+    if (const double stream = best_shaping_stream(cfg); !(cfg.task.reward.dock_bonus > stream))
+      std::fprintf(stderr,
+                   "otter_train: note: reward.dock_bonus = %g is below the best shaping stream r_max gamma / (1 - gamma) = %.0f:"
+                   " the agent can be paid more for staying near the dock than for docking (docs/training.md)\n",
+                   cfg.task.reward.dock_bonus, stream);
     std::signal(SIGINT, on_signal);
     std::signal(SIGTERM, on_signal);
     const bool tty = ::isatty(STDERR_FILENO);

@@ -128,7 +128,9 @@ struct PPOConfig {
   double lr = 3e-4;
   bool anneal_lr = true;
   double adam_eps = 1e-5;
-  double gamma = 0.995;                 // discount per control step, or per time_base_s (below)
+  // Discount per 0.05 s (time_base_s, below): the thesis's 0.99. With 0.995 the case-2 agent farmed
+  // the shaping near the dock (docs/training.md).
+  double gamma = 0.99;
   double gae_lambda = 0.95;             // GAE lambda, on the same time base as gamma
   // The learner's time base. 0: gamma, gae_lambda and log_std_init apply per control step, whatever
   // h (the thesis). > 0: they are given for control steps of time_base_s seconds and converted to
@@ -219,5 +221,12 @@ const char* to_string(PropellerModel p);
 double step_gamma(const PPOConfig& p, double h);
 double step_lambda(const PPOConfig& p, double h);
 double step_log_std_init(const PPOConfig& p, double h);
+
+// The discounted value of the best stream of shaping rewards the learner can see,
+// r_max gamma / (1 - gamma) per control step, with r_max = C_ed + C_epsi + C_u on the task's time
+// base (r_ed_dot <= 0, r_n, r_adot >= 0 are costs). Hovering that earns more than
+// (1 - gamma) dock_bonus per step is worth more than docking now; a dock_bonus above this stream
+// leaves no such way (docs/training.md). Infinite when gamma = 1.
+double best_shaping_stream(const RunConfig& c);
 
 }  // namespace otter
