@@ -12,6 +12,10 @@ using namespace otter;
 
 namespace {
 bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+// The shaping amplitudes, which reward.time_base_s scales.
+constexpr double task::TaskConstants::*kAmplitudes[] = {
+    &task::TaskConstants::C_ed, &task::TaskConstants::C_edd, &task::TaskConstants::C_epsi, &task::TaskConstants::C_u,
+    &task::TaskConstants::C_n,  &task::TaskConstants::C_adot, &task::TaskConstants::alpha};
 }  // namespace
 
 TEST(Psi0Range, BySideIsEquation63) {
@@ -41,19 +45,13 @@ TEST(ShapingPeriod, ScalesEveryShapingTermByHOverThePeriod) {
   const task::TaskConstants per_step = task::TaskConstants::from(c);
   c.reward.time_base_s = 0.05;
   const task::TaskConstants same_h = task::TaskConstants::from(c);
-  for (auto f : {&task::TaskConstants::C_ed, &task::TaskConstants::C_edd, &task::TaskConstants::C_epsi,
-                 &task::TaskConstants::C_u, &task::TaskConstants::C_n, &task::TaskConstants::C_adot,
-                 &task::TaskConstants::alpha})
-    EXPECT_TRUE(same_bits(per_step.*f, same_h.*f));
+  for (auto f : kAmplitudes) EXPECT_TRUE(same_bits(per_step.*f, same_h.*f));
 
   c.sim.h = 0.02;
   const task::TaskConstants fast = task::TaskConstants::from(c);
   c.reward.time_base_s = 0.0;
   const task::TaskConstants fast_thesis = task::TaskConstants::from(c);
-  for (auto f : {&task::TaskConstants::C_ed, &task::TaskConstants::C_edd, &task::TaskConstants::C_epsi,
-                 &task::TaskConstants::C_u, &task::TaskConstants::C_n, &task::TaskConstants::C_adot,
-                 &task::TaskConstants::alpha})
-    EXPECT_NEAR(fast.*f, 0.4 * (fast_thesis.*f), 1e-15);
+  for (auto f : kAmplitudes) EXPECT_NEAR(fast.*f, 0.4 * (fast_thesis.*f), 1e-15);
   EXPECT_EQ(fast.K, fast_thesis.K);
   EXPECT_EQ(fast.s_ed, fast_thesis.s_ed);
   EXPECT_EQ(fast.beta, fast_thesis.beta);

@@ -45,7 +45,8 @@ def main(argv):
     for d in argv[1:]:
         with open(os.path.join(d, "summary.json")) as f:
             s = json.load(f)
-        policy = "scripted baseline" if s.get("policy_kind") == "scripted" else os.path.basename(s["policy"])
+        policy = (f"scripted LOS ({s.get('config_name', '?')})" if s.get("policy_kind") == "scripted"
+                  else os.path.basename(s["policy"]))
         suite = s["suite"]
         groups = s["groups"] if suite != "current-grid" else [
             {"name": "all 30 currents", "episodes": s["episodes"], "docked": s["outcomes"]["docked"],
@@ -68,6 +69,12 @@ def main(argv):
             cmd = s.get("command", "").split(" ", 1)
             cmd[0] = os.path.basename(cmd[0])
             row.append("`" + " ".join(cmd) + "`")
+            print("| " + " | ".join(row) + " |")
+        if len(groups) > 1:  # the whole suite, with the smoothness figures
+            lo, hi = s["success_wilson95"]
+            row = [policy, suite, "all groups", "", f"{s['outcomes']['docked']}/{s['episodes']}", f"{pct(lo)}–{pct(hi)}",
+                   fmt_num(s["time_to_dock_s"]["median"]), fmt_num(s["mean_abs_dn_dt"]["mean"], "{:.0f}"),
+                   pct(s["saturated_fraction"]["mean"]), ""]
             print("| " + " | ".join(row) + " |")
     return 0
 
