@@ -2,7 +2,7 @@
 # The README's comparison with the thesis: every shipped policy and the scripted line-of-sight
 # controller on the suites of its task, deterministic, default seed 1, one thread.
 #
-#   bash tools/readme_tables.sh [OUT=eval]
+#   bash tools/readme_tables.sh [OUT=eval]      (NO_COMMAND=1 leaves out the command column)
 #
 # Writes OUT/<policy>_<suite>/ (otter_eval outputs, no plots) and prints the Markdown table of
 # tools/thesis_table.py. Needs a build (bash scripts/build.sh).
@@ -29,4 +29,4 @@ for p in case1 case2 case3_dvl case3_unknown; do
     done
   done
 done
-/usr/bin/python3 "$here/tools/thesis_table.py" "${dirs[@]}"
+/usr/bin/python3 "$here/tools/thesis_table.py" ${NO_COMMAND:+--no-command} "${dirs[@]}"

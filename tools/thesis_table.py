@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Markdown table of otter_eval results beside the thesis's (docs/docking-task.md §10).
 
-    /usr/bin/python3 tools/thesis_table.py EVAL_DIR [EVAL_DIR ...]
+    /usr/bin/python3 tools/thesis_table.py [--no-command] EVAL_DIR [EVAL_DIR ...]
 
 Each EVAL_DIR is an otter_eval --out directory (its summary.json is read). Prints one row per
 suite group: the thesis's result where it has one, ours (docked/episodes with the 95 % Wilson
@@ -36,12 +36,14 @@ def fmt_num(x, f="{:.1f}"):
 
 
 def main(argv):
+    show_cmd = "--no-command" not in argv
+    argv = [a for a in argv if a != "--no-command"]
     if len(argv) < 2:
         print(__doc__, file=sys.stderr)
         return 2
     print("| policy | suite | current | thesis | ours: docked | 95 % CI | median time to dock [s] | "
-          "mean abs(dn/dt) [rad/s²] | saturated | command |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "mean abs(dn/dt) [rad/s²] | saturated |" + (" command |" if show_cmd else ""))
+    print("|---|---|---|---|---|---|---|---|---|" + ("---|" if show_cmd else ""))
     for d in argv[1:]:
         with open(os.path.join(d, "summary.json")) as f:
             s = json.load(f)
@@ -68,13 +70,14 @@ def main(argv):
                 row += ["", "", ""]
             cmd = s.get("command", "").split(" ", 1)
             cmd[0] = os.path.basename(cmd[0])
-            row.append("`" + " ".join(cmd) + "`")
+            if show_cmd:
+                row.append("`" + " ".join(cmd) + "`")
             print("| " + " | ".join(row) + " |")
         if len(groups) > 1:  # the whole suite, with the smoothness figures
             lo, hi = s["success_wilson95"]
             row = [policy, suite, "all groups", "", f"{s['outcomes']['docked']}/{s['episodes']}", f"{pct(lo)}–{pct(hi)}",
                    fmt_num(s["time_to_dock_s"]["median"]), fmt_num(s["mean_abs_dn_dt"]["mean"], "{:.0f}"),
-                   pct(s["saturated_fraction"]["mean"]), ""]
+                   pct(s["saturated_fraction"]["mean"])] + ([""] if show_cmd else [])
             print("| " + " | ".join(row) + " |")
     return 0
 

@@ -251,3 +251,42 @@ TEST(EvalCheckpoint, ShippedPoliciesEndToEnd) {
     fs::remove_all(d);
   }
 }
+
+// The shipped policies hold the results the README reports for them (deterministic, default seed,
+// one thread), with at most one episode of slack per suite for another CPU's float rounding.
+TEST(EvalCheckpoint, ShippedPoliciesHoldTheirReportedResults) {
+  if (!have_cli()) GTEST_SKIP() << "otter_eval not built";
+  struct Row {
+    const char* model;
+    const char* suite;
+    int docked, episodes;
+  };
+  const Row rows[] = {
+      {"case1", "thesis-7.1", 5, 5},         {"case1", "random", 991, 1000},
+      {"case2", "thesis-case2", 50, 50},     {"case2", "random", 1000, 1000},
+      {"case3_dvl", "thesis-7.2", 46, 46},   {"case3_dvl", "current-grid", 270, 270},
+      {"case3_dvl", "random", 985, 1000},    {"case3_unknown", "thesis-7.2", 46, 46},
+      {"case3_unknown", "current-grid", 267, 270}, {"case3_unknown", "random", 992, 1000},
+  };
+  const fs::path models = fs::path(OTTER_SOURCE_DIR) / "models";
+  for (const Row& r : rows) {
+    const fs::path m = models / (std::string(r.model) + ".pt");
+    if (!fs::exists(m)) {
+      ADD_FAILURE() << m << " is missing";
+      continue;
+    }
+    const fs::path d = temp_dir(std::string("held_") + r.model + "_" + r.suite);
+    Cmd c = otter_eval("--policy " + m.string() + " --suite " + r.suite + " --threads 1 --no-plots --no-trajectories --out " +
+                       d.string());
+    ASSERT_EQ(c.status, 0) << c.output;
+    // The summary line, e.g. "random: 991/1000 docked (...)", at the start of a line of stdout.
+    const std::string out = "\n" + c.output;
+    const std::size_t at = out.find("\n" + std::string(r.suite) + ": ");
+    ASSERT_NE(at, std::string::npos) << c.output;
+    int docked = -1, episodes = -1;
+    ASSERT_EQ(std::sscanf(out.c_str() + at + 1, "%*[^:]: %d/%d docked", &docked, &episodes), 2) << c.output;
+    EXPECT_EQ(episodes, r.episodes) << r.model << " " << r.suite;
+    EXPECT_GE(docked, r.docked - 1) << r.model << " " << r.suite << "\n" << c.output;
+    fs::remove_all(d);
+  }
+}
