@@ -203,6 +203,13 @@ TEST(ShippedConfigs, CasesDifferExactlyWhereTheSpecSays) {
 
 // configs/thesis_task.toml after a case file gives the thesis's exact task: it undoes the
 // project's three choices and nothing else.
+// The built-in defaults are configs/case3_dvl.toml's task.
+TEST(ShippedConfigs, BuiltInDefaultsAreCase3Dvl) {
+  TaskConfig d;
+  d.name = "case3_dvl";
+  EXPECT_EQ(load_task_config(config_path("case3_dvl.toml")), d);
+}
+
 TEST(ShippedConfigs, ThesisTaskOverlayRestoresTheThesisTask) {
   for (const char* name : {"case1.toml", "case2.toml", "case3_dvl.toml", "case3_unknown.toml"}) {
     const RunConfig project = load_run_config(config_path(name));

@@ -263,15 +263,37 @@ TEST(DockingEnv, DockingEpisodeEndsDockedWithBonus) {
   env.step(act.data(), act.size());
   EXPECT_EQ(env.terminated()[0], 1);
   EXPECT_EQ(env.outcome()[0], static_cast<std::uint8_t>(Outcome::docked));
-  EXPECT_FLOAT_EQ(env.reward_term(kTerminal)[0], 300.f);
+  EXPECT_FLOAT_EQ(env.reward_term(kTerminal)[0], static_cast<float>(cfg.reward.dock_bonus));
   ASSERT_FALSE(env.finished().empty());
   EXPECT_EQ(env.finished()[0].outcome, Outcome::docked);
   EXPECT_EQ(env.finished()[0].length, 1);
 }
 
+// psi0 on either side of the dock (the default, init.psi0_by_side = false): the whole
+// [150, 210] deg on both sides, both halves drawn on each.
+TEST(DockingEnv, ResetDistributionsEitherSide) {
+  const int n = 4000;
+  TaskConfig cfg = case3();
+  ASSERT_FALSE(cfg.init.psi0_by_side);
+  DockingEnv env(cfg, n, 21, 2);
+  int crossed[2] = {0, 0};  // y0 < 0 with psi0 > 180, y0 >= 0 with psi0 < 180
+  for (int i = 0; i < n; ++i) {
+    const EpisodeInit& in = env.episode_init(i);
+    const double psi_deg = in.psi0 * 180 / task::kPi;
+    ASSERT_GE(psi_deg, 150 - 1e-9);
+    ASSERT_LE(psi_deg, 210 + 1e-9);
+    crossed[0] += in.y0 < 0 && psi_deg > 180;
+    crossed[1] += in.y0 >= 0 && psi_deg < 180;
+  }
+  EXPECT_GT(crossed[0], n / 8);  // about n / 4 each
+  EXPECT_GT(crossed[1], n / 8);
+}
+
+// eq. 6.3 (init.psi0_by_side = true) and the rest of §2 and §3.
 TEST(DockingEnv, ResetDistributions) {
   const int n = 20000;
   TaskConfig cfg = case3();
+  cfg.init.psi0_by_side = true;
   DockingEnv env(cfg, n, 21, 2);
   double sx = 0, su = 0, sV = 0, sb = 0;
   double xmin = 1e9, xmax = -1e9, Vmax = -1, bmin = 1e9, bmax = -1e9;

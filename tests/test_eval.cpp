@@ -392,6 +392,16 @@ TEST(EvalSuites, RandomFollowsTheTrainingDistribution) {
   o.episodes = 400;
   o.seed = 9;
   TaskConfig cfg;
+  // The default draws psi0 from [150, 210] on either side; eq. 6.3 is checked below.
+  int crossed = 0;
+  for (const Scenario& e : make_suite("random", o, cfg).episodes) {
+    const double psi = e.init.psi0 * 180 / kPi;
+    EXPECT_GE(psi, 150 - 1e-9);
+    EXPECT_LE(psi, 210 + 1e-9);
+    crossed += (e.init.y0 < 0) == (psi > 180);
+  }
+  EXPECT_GT(crossed, 400 / 4);  // about half
+  cfg.init.psi0_by_side = true;
   const Suite s = make_suite("random", o, cfg);
   ASSERT_EQ(s.episodes.size(), 400u);
   double vmax = 0;

@@ -4,7 +4,8 @@
 // state, currents, sensors, observation scaling, reward, success conditions, step size, propeller
 // model) and the learner. Files are TOML (configs/*.toml) and are read strictly: an unknown key, a
 // wrong type or an invalid value is an error that names the key and its line. Keys that a file
-// leaves out keep the defaults below (which are the thesis's case 3 with measured current).
+// leaves out keep the defaults below: the project's case 3 with measured current, the same as
+// configs/case3_dvl.toml (the thesis's numbers but for the three choices of docs/training.md).
 //
 // Angles in files are in degrees (keys end in _deg); the structs keep the same units as the file
 // so a resolved config round-trips exactly. Conversions to radians happen where they are used.
@@ -44,7 +45,7 @@ struct InitConfig {
   // (the range the thesis's case-2 test covers).
   double psi0_span_deg = 30.0;
   double u0_min = 0.8, u0_max = 1.2;   // [m/s]
-  bool psi0_by_side = true;
+  bool psi0_by_side = false;
 };
 
 // [current]: a constant ocean current per episode (§3). beta_c is the direction it flows towards.
@@ -90,12 +91,12 @@ struct RewardConfig {
   double u_d_far = 1.0;       // desired surge when e_d >= e_d_near [m/s]
   double u_d_near = 0.2;      // desired surge when e_d < e_d_near [m/s]
   double e_d_near = 3.0;      // [m] switch for u_d and the r_epsi condition
-  double dock_bonus = 300.0;  // g, paid on docking
+  double dock_bonus = 850.0;  // g, paid on docking (thesis: 300; above the best shaping stream)
   double fail_penalty = -200.0;  // f, paid on out of bounds or step limit
   // 0: every shaping term is paid per control step, whatever h (the thesis). > 0: the shaping terms
   // are given per time_base_s seconds of simulated time and each is scaled by h / time_base_s,
   // so that one second of behaviour earns the same at every control rate (terminal g, f unscaled).
-  double time_base_s = 0.0;  // [s]
+  double time_base_s = 0.05;  // [s]
 };
 
 // [dock]: the success conditions of §8, all at once.
