@@ -42,7 +42,7 @@ const char* to_string(Outcome o) {
 }
 
 const char* reward_term_name(int term) {
-  static const char* names[kNumRewardTerms] = {"r_ed", "r_ed_dot", "r_epsi", "r_u", "r_n", "r_adot", "terminal"};
+  static const char* names[kNumRewardTerms] = {"r_ed", "r_ed_dot", "r_epsi", "r_u", "r_n", "r_adot", "r_over", "terminal"};
   return term >= 0 && term < kNumRewardTerms ? names[term] : "unknown";
 }
 
@@ -416,6 +416,7 @@ void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch
       float* __restrict t_u = terms_[kRu].data() + base;
       float* __restrict t_n = terms_[kRn].data() + base;
       float* __restrict t_adot = terms_[kRadot].data() + base;
+      float* __restrict t_over = terms_[kRover].data() + base;
       float* __restrict t_term = terms_[kTerminal].data() + base;
       float* __restrict prew = reward_.data() + base;
       std::int32_t* __restrict pout = s.out;
@@ -444,13 +445,15 @@ void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch
         // A diverged vessel gets no shaping from its broken state, the failure penalty only.
         const float ed = div ? 0.f : rw.ed, edd = div ? 0.f : rw.ed_dot, epsi = div ? 0.f : rw.epsi;
         const float ru = div ? 0.f : rw.u, rn = div ? 0.f : r_n, radot = div ? 0.f : rw.adot;
-        const float total = ed + edd + epsi + ru - rn - radot + terminal;
+        const float rover = div ? 0.f : rw.over;
+        const float total = ed + edd + epsi + ru - rn - radot - rover + terminal;
         t_ed[l] = ed;
         t_edd[l] = edd;
         t_epsi[l] = epsi;
         t_u[l] = ru;
         t_n[l] = rn;
         t_adot[l] = radot;
+        t_over[l] = rover;
         t_term[l] = terminal;
         prew[l] = total;
         // Near-boundary lanes may get another outcome (terminal, total, return) in the scalar pass.
@@ -499,7 +502,7 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
       else if (steps_[i] >= tc_.max_steps) o = kOutLimit;
       const float terminal = o == kOutRunning ? 0.f : (o == kOutDocked ? tf_.dock_bonus : tf_.fail_penalty);
       const float total = terms_[kRed][i] + terms_[kRedDot][i] + terms_[kRepsi][i] + terms_[kRu][i] -
-                          terms_[kRn][i] - terms_[kRadot][i] + terminal;
+                          terms_[kRn][i] - terms_[kRadot][i] - terms_[kRover][i] + terminal;
       terms_[kTerminal][i] = terminal;
       reward_[i] = total;
       ret_[i] = s.ret0[l] + static_cast<double>(total);

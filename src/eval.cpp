@@ -336,6 +336,7 @@ EpisodeMetrics compute_metrics(const Trajectory& traj, Outcome outcome, double h
   }
   m.saturated_fraction = m.steps > 0 ? static_cast<double>(sat) / m.steps : 0.0;
   m.mean_abs_dn_dt = m.steps >= 2 ? sum / (2.0 * (m.steps - 1) * h) : kNaN;
+  for (const TrajRow& r : traj) m.max_abs_u = std::max(m.max_abs_u, std::abs(r.u));
   return m;
 }
 
@@ -367,7 +368,7 @@ Summary summarize(const Suite& suite, const std::vector<EpisodeMetrics>& m) {
   if (m.size() != suite.episodes.size()) throw std::invalid_argument("summarize: metrics and suite differ in size");
   Summary s;
   s.episodes = static_cast<int>(m.size());
-  std::vector<double> ed, x, u, epsi, ttd, dn, sat, steps;
+  std::vector<double> ed, x, u, epsi, ttd, dn, sat, umax, steps;
   for (const EpisodeMetrics& e : m) {
     switch (e.outcome) {
       case Outcome::docked: ++s.docked; break;
@@ -383,6 +384,7 @@ Summary summarize(const Suite& suite, const std::vector<EpisodeMetrics>& m) {
     ttd.push_back(e.time_to_dock);
     dn.push_back(e.mean_abs_dn_dt);
     sat.push_back(e.saturated_fraction);
+    umax.push_back(e.max_abs_u);
     steps.push_back(e.steps);
   }
   s.success_rate = s.episodes ? static_cast<double>(s.docked) / s.episodes : 0.0;
@@ -394,6 +396,7 @@ Summary summarize(const Suite& suite, const std::vector<EpisodeMetrics>& m) {
   s.time_to_dock = stat_of(ttd);
   s.mean_abs_dn_dt = stat_of(dn);
   s.saturated_fraction = stat_of(sat);
+  s.max_abs_u = stat_of(umax);
   s.steps = stat_of(steps);
 
   std::map<std::string, std::size_t> index;
@@ -726,7 +729,7 @@ std::string trajectory_filename(int episode) {
 std::string episodes_csv(const Suite& suite, const std::vector<EpisodeMetrics>& m) {
   std::string o =
       "episode,group,start,x0,y0,psi0_deg,u0,current_speed,current_dir_deg,seed,outcome,steps,seconds,return,"
-      "final_e_d,final_x,final_y,final_u,final_abs_e_psi_deg,time_to_dock,mean_abs_dn_dt,saturated_fraction\n";
+      "final_e_d,final_x,final_y,final_u,final_abs_e_psi_deg,time_to_dock,mean_abs_dn_dt,saturated_fraction,max_abs_u\n";
   for (std::size_t i = 0; i < m.size(); ++i) {
     const Scenario& s = suite.episodes[i];
     const EpisodeMetrics& e = m[i];
@@ -736,7 +739,7 @@ std::string episodes_csv(const Suite& suite, const std::vector<EpisodeMetrics>& 
          std::to_string(e.steps) + "," + num(e.seconds) + "," + num(e.ret, "%.8g") + "," +
          num(e.final_e_d, "%.6g") + "," + num(e.final_x, "%.6g") + "," + num(e.final_y, "%.6g") + "," +
          num(e.final_u, "%.6g") + "," + num(e.final_abs_e_psi_deg, "%.6g") + "," + num(e.time_to_dock) + "," +
-         num(e.mean_abs_dn_dt, "%.6g") + "," + num(e.saturated_fraction, "%.6g") + "\n";
+         num(e.mean_abs_dn_dt, "%.6g") + "," + num(e.saturated_fraction, "%.6g") + "," + num(e.max_abs_u, "%.6g") + "\n";
   }
   return o;
 }
@@ -778,6 +781,7 @@ std::string summary_json(const RunInfo& info, const Summary& s, const RunResult&
   o += "  \"time_to_dock_s\": " + jstat(s.time_to_dock) + ",\n";
   o += "  \"mean_abs_dn_dt\": " + jstat(s.mean_abs_dn_dt) + ",\n";
   o += "  \"saturated_fraction\": " + jstat(s.saturated_fraction) + ",\n";
+  o += "  \"max_abs_u\": " + jstat(s.max_abs_u) + ",\n";
   o += "  \"steps\": " + jstat(s.steps) + ",\n";
   o += "  \"groups\": [\n";
   for (std::size_t i = 0; i < s.groups.size(); ++i) {

@@ -168,6 +168,9 @@ TEST(ShippedConfigs, Case3DvlMatchesTheSpec) {
   run.task = t;
   EXPECT_GT(r.dock_bonus, best_shaping_stream(run) + 300.0);
   EXPECT_EQ(r.fail_penalty, -200.0);
+  // Project choice: a speed limit above the start speeds (docs/training.md); the thesis has none.
+  EXPECT_EQ(r.C_over, 10.0);
+  EXPECT_EQ(r.u_over, 1.2);
   // §8
   EXPECT_EQ(t.dock.e_d_max, 1.0);
   EXPECT_EQ(t.dock.x_min, 0.0);
@@ -202,7 +205,7 @@ TEST(ShippedConfigs, CasesDifferExactlyWhereTheSpecSays) {
 }
 
 // configs/thesis_task.toml after a case file gives the thesis's exact task: it undoes the
-// project's three choices and nothing else.
+// project's four choices and nothing else.
 // The built-in defaults are configs/case3_dvl.toml's task.
 TEST(ShippedConfigs, BuiltInDefaultsAreCase3Dvl) {
   TaskConfig d;
@@ -218,6 +221,7 @@ TEST(ShippedConfigs, ThesisTaskOverlayRestoresTheThesisTask) {
     expected.task.init.psi0_by_side = true;
     expected.task.reward.time_base_s = 0.0;
     expected.task.reward.dock_bonus = 300.0;
+    expected.task.reward.C_over = 0.0;
     EXPECT_EQ(thesis, expected) << name;
     EXPECT_NE(project, thesis) << name;
   }

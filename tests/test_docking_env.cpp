@@ -182,7 +182,7 @@ TEST(DockingEnv, RewardIsTheSumOfItsTerms) {
     for (int i = 0; i < 64; ++i) {
       const double sum = double(env.reward_term(kRed)[i]) + env.reward_term(kRedDot)[i] +
                          env.reward_term(kRepsi)[i] + env.reward_term(kRu)[i] - env.reward_term(kRn)[i] -
-                         env.reward_term(kRadot)[i] + env.reward_term(kTerminal)[i];
+                         env.reward_term(kRadot)[i] - env.reward_term(kRover)[i] + env.reward_term(kTerminal)[i];
       ASSERT_NEAR(env.reward()[i], sum, 1e-4 * (1 + std::abs(sum)));
       for (int t = 0; t < kNumRewardTerms; ++t) nonzero_terms[t] += env.reward_term(t)[i] != 0.f;
     }
@@ -205,6 +205,7 @@ TEST(DockingTask, RewardTermsMatchTheFormulas) {
   EXPECT_DOUBLE_EQ(r.u, 2.0 * std::exp(-(0.3 * 0.3) / (2 * 0.05 * 0.05)));  // u_d = 0.2 near
   EXPECT_DOUBLE_EQ(r.n, 3.0 * std::pow(100.0 / 3000.0, 1.5));
   EXPECT_DOUBLE_EQ(r.adot, 0.02 * 0.3 / 0.05);
+  EXPECT_DOUBLE_EQ(r.over, tc.C_over * std::max(0.0, u - tc.u_over));
   // Moving away: r_ed and r_epsi vanish; far away u_d = 1.
   const task::Reward away = task::shaping(tc, task::Errors{5, 0, 5, 0.1}, 4.9, 1.0, 1, 0);
   EXPECT_EQ(away.ed, 0.0);

@@ -15,7 +15,8 @@ bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; 
 // The shaping amplitudes, which reward.time_base_s scales.
 constexpr double task::TaskConstants::*kAmplitudes[] = {
     &task::TaskConstants::C_ed, &task::TaskConstants::C_edd, &task::TaskConstants::C_epsi, &task::TaskConstants::C_u,
-    &task::TaskConstants::C_n,  &task::TaskConstants::C_adot, &task::TaskConstants::alpha};
+    &task::TaskConstants::C_n,  &task::TaskConstants::C_adot, &task::TaskConstants::alpha,
+    &task::TaskConstants::C_over};
 }  // namespace
 
 TEST(Psi0Range, BySideIsEquation63) {
@@ -42,6 +43,7 @@ TEST(ShapingPeriod, ScalesEveryShapingTermByHOverThePeriod) {
   TaskConfig c;  // case 3 numbers
   c.sim.h = 0.05;
   c.reward.alpha = 0.5;
+  c.reward.C_over = 4.0;
   const task::TaskConstants per_step = task::TaskConstants::from(c);
   c.reward.time_base_s = 0.05;
   const task::TaskConstants same_h = task::TaskConstants::from(c);
@@ -66,4 +68,27 @@ TEST(ShapingPeriod, ScalesEveryShapingTermByHOverThePeriod) {
   const task::TaskConstants slow = task::TaskConstants::from(c);
   const task::Reward r20 = task::shaping(slow, e, e.e_d + 0.01, 0.3, 100, 0.0);  // same e_d_dot
   EXPECT_NEAR(2.5 * (r50.ed + r50.ed_dot + r50.epsi + r50.u), r20.ed + r20.ed_dot + r20.epsi + r20.u, 1e-12);
+}
+
+// r_over = C_over max(0, |u| - u_over): nothing up to the limit, linear above it, either direction,
+// and nothing at all with C_over = 0 (the thesis).
+TEST(SpeedLimit, CostsOnlyAboveTheLimit) {
+  TaskConfig c;
+  c.reward.C_over = 4.0;
+  c.reward.u_over = 1.5;
+  const task::TaskConstants t = task::TaskConstants::from(c);
+  const task::Errors e = task::errors(t, 6.0, 1.0, 3.0);
+  auto over = [&](double u) { return task::shaping(t, e, e.e_d + 0.01, u, 10, 0.0).over; };
+  EXPECT_EQ(over(0.0), 0.0);
+  EXPECT_EQ(over(1.5), 0.0);
+  EXPECT_EQ(over(-1.5), 0.0);
+  EXPECT_NEAR(over(2.0), 4.0 * 0.5, 1e-12);
+  EXPECT_NEAR(over(3.0), 4.0 * 1.5, 1e-12);
+  EXPECT_NEAR(over(-2.5), 4.0 * 1.0, 1e-12);
+  // It enters the total as a cost.
+  const task::Reward r = task::shaping(t, e, e.e_d + 0.01, 2.5, 10, 0.0);
+  EXPECT_NEAR(r.total(), r.ed + r.ed_dot + r.epsi + r.u - r.n - r.adot - 4.0, 1e-12);
+  c.reward.C_over = 0.0;
+  const task::TaskConstants off = task::TaskConstants::from(c);
+  EXPECT_EQ(task::shaping(off, e, e.e_d + 0.01, 3.0, 10, 0.0).over, 0.0);
 }

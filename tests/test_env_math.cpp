@@ -217,6 +217,7 @@ TEST(EnvTaskF, ShapingMatchesTheDoubleFormulas) {
     EXPECT_NEAR(rf.epsi, r.epsi, tol * (1 + std::abs(r.epsi))) << k;
     EXPECT_NEAR(rf.u, r.u, tol * (1 + std::abs(r.u))) << k;
     EXPECT_NEAR(rf.adot, r.adot, tol * (1 + std::abs(r.adot))) << k;
+    EXPECT_NEAR(rf.over, r.over, tol * (1 + std::abs(r.over))) << k;
   }
 }
 
@@ -386,6 +387,7 @@ TEST(DockingEnvFast, RewardTermsFollowTheFormulasOnTheTrueState) {
       ASSERT_NEAR(env.reward_term(kRu)[i], r.u, 1e-4 * (1 + std::abs(r.u)));
       ASSERT_NEAR(env.reward_term(kRn)[i], r.n, tol * (1 + std::abs(r.n)));
       ASSERT_NEAR(env.reward_term(kRadot)[i], r.adot, tol * (1 + std::abs(r.adot)));
+      ASSERT_NEAR(env.reward_term(kRover)[i], r.over, tol * (1 + std::abs(r.over)));
       ++checked;
     }
     prev_act = act;

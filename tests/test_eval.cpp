@@ -102,6 +102,7 @@ TEST(EvalMetrics, DockingAtExactlyTheLimits) {
   EXPECT_NEAR(m.final_abs_e_psi_deg, 45.0, 1e-12);
   EXPECT_DOUBLE_EQ(m.mean_abs_dn_dt, 0.0);     // constant commands
   EXPECT_DOUBLE_EQ(m.saturated_fraction, 0.0);
+  EXPECT_DOUBLE_EQ(m.max_abs_u, 1.0);  // the start's surge is the peak
   // The env's success test accepts exactly these limits (inclusive), and not one ulp beyond.
   const task::TaskConstants tc = task::TaskConstants::from(TaskConfig{});
   const auto e = task::errors(tc, 0.0, 1.0, task::deg2rad(135.0));

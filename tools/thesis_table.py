@@ -5,7 +5,8 @@
 
 Each EVAL_DIR is an otter_eval --out directory (its summary.json is read). Prints one row per
 suite group: the thesis's result where it has one, ours (docked/episodes with the 95 % Wilson
-interval, median time to dock, mean |dn/dt|, saturated fraction) and the command that reproduces
+interval, median time to dock, median peak surge speed, mean |dn/dt|, saturated fraction) and the
+command that reproduces
 it. Standard library only.
 """
 import json
@@ -35,6 +36,13 @@ def fmt_num(x, f="{:.1f}"):
     return "—" if x is None else f.format(x)
 
 
+def smoothness(s):
+    """Median time to dock, median peak abs(u) (older summaries have none), mean abs(dn/dt), saturated."""
+    peak = s.get("max_abs_u", {}).get("median")
+    return [fmt_num(s["time_to_dock_s"]["median"]), fmt_num(peak), fmt_num(s["mean_abs_dn_dt"]["mean"], "{:.0f}"),
+            pct(s["saturated_fraction"]["mean"])]
+
+
 def main(argv):
     show_cmd = "--no-command" not in argv
     argv = [a for a in argv if a != "--no-command"]
@@ -42,8 +50,8 @@ def main(argv):
         print(__doc__, file=sys.stderr)
         return 2
     print("| policy | suite | current | thesis | ours: docked | 95 % CI | median time to dock [s] | "
-          "mean abs(dn/dt) [rad/s²] | saturated |" + (" command |" if show_cmd else ""))
-    print("|---|---|---|---|---|---|---|---|---|" + ("---|" if show_cmd else ""))
+          "peak abs(u) [m/s] | mean abs(dn/dt) [rad/s²] | saturated |" + (" command |" if show_cmd else ""))
+    print("|---|---|---|---|---|---|---|---|---|---|" + ("---|" if show_cmd else ""))
     for d in argv[1:]:
         with open(os.path.join(d, "summary.json")) as f:
             s = json.load(f)
@@ -64,10 +72,9 @@ def main(argv):
             lo, hi = g["success_wilson95"]
             row = [policy, suite, cur, thesis, f"{g['docked']}/{g['episodes']}", f"{pct(lo)}–{pct(hi)}"]
             if len(groups) == 1:
-                row += [fmt_num(s["time_to_dock_s"]["median"]), fmt_num(s["mean_abs_dn_dt"]["mean"], "{:.0f}"),
-                        pct(s["saturated_fraction"]["mean"])]
+                row += smoothness(s)
             else:
-                row += ["", "", ""]
+                row += ["", "", "", ""]
             cmd = s.get("command", "").split(" ", 1)
             cmd[0] = os.path.basename(cmd[0])
             if show_cmd:
@@ -76,8 +83,7 @@ def main(argv):
         if len(groups) > 1:  # the whole suite, with the smoothness figures
             lo, hi = s["success_wilson95"]
             row = [policy, suite, "all groups", "", f"{s['outcomes']['docked']}/{s['episodes']}", f"{pct(lo)}–{pct(hi)}",
-                   fmt_num(s["time_to_dock_s"]["median"]), fmt_num(s["mean_abs_dn_dt"]["mean"], "{:.0f}"),
-                   pct(s["saturated_fraction"]["mean"])] + ([""] if show_cmd else [])
+                   ] + smoothness(s) + ([""] if show_cmd else [])
             print("| " + " | ".join(row) + " |")
     return 0
 

@@ -91,6 +91,12 @@ struct RewardConfig {
   double u_d_far = 1.0;       // desired surge when e_d >= e_d_near [m/s]
   double u_d_near = 0.2;      // desired surge when e_d < e_d_near [m/s]
   double e_d_near = 3.0;      // [m] switch for u_d and the r_epsi condition
+  // r_over = C_over max(0, |u| - u_over), subtracted: a speed limit the thesis does not have. Its
+  // discounted docking bonus pays for arriving early, and r_u's narrow Gaussian is flat far from
+  // u_d, so without a limit the policies race to the dock at full thrust (docs/training.md).
+  // C_over is per m/s above u_over (and per time_base_s, like the other amplitudes); 0 = off.
+  double C_over = 10.0;       // [1 / (m/s)]
+  double u_over = 1.2;        // [m/s], the top of the start speeds u0
   double dock_bonus = 850.0;  // g, paid on docking (thesis: 300; above the best shaping stream)
   double fail_penalty = -200.0;  // f, paid on out of bounds or step limit
   // 0: every shaping term is paid per control step, whatever h (the thesis). > 0: the shaping terms

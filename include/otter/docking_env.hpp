@@ -35,8 +35,8 @@
 namespace otter {
 
 // Reward terms of §7, one array each (num_envs), written every step. The total reward is
-// r_ed + r_ed_dot + r_epsi + r_u - r_n - r_adot + terminal.
-enum RewardTerm : int { kRed = 0, kRedDot, kRepsi, kRu, kRn, kRadot, kTerminal, kNumRewardTerms };
+// r_ed + r_ed_dot + r_epsi + r_u - r_n - r_adot - r_over + terminal.
+enum RewardTerm : int { kRed = 0, kRedDot, kRepsi, kRu, kRn, kRadot, kRover, kTerminal, kNumRewardTerms };
 const char* reward_term_name(int term);
 
 // Initial conditions of one episode, drawn by the env or given by the caller (evaluation).

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <cmath>
+#include <algorithm>
 #include <cstdint>
 #include <limits>
 
@@ -37,7 +38,7 @@ struct TaskConstants {
   double x_min, x_max, y_min, y_max; // operating area [m]
   // reward
   double C_ed, C_edd, K, C_epsi, C_u, C_n, C_adot, s_ed, s_epsi, s_u, alpha, beta;
-  double u_d_far, u_d_near, e_d_near, dock_bonus, fail_penalty;
+  double u_d_far, u_d_near, e_d_near, C_over, u_over, dock_bonus, fail_penalty;
   // success
   double dock_e_d_max, dock_x_min, dock_u_min, dock_u_max, dock_e_psi_max;
   // observation
@@ -66,6 +67,8 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.C_ed = k * r.C_ed; t.C_edd = k * r.C_edd; t.K = r.K; t.C_epsi = k * r.C_epsi; t.C_u = k * r.C_u;
   t.C_n = k * r.C_n; t.C_adot = k * r.C_adot; t.s_ed = r.s_ed; t.s_epsi = r.s_epsi; t.s_u = r.s_u;
   t.alpha = k * r.alpha;
+  t.C_over = k * r.C_over;
+  t.u_over = r.u_over;
   t.beta = r.beta; t.u_d_far = r.u_d_far; t.u_d_near = r.u_d_near; t.e_d_near = r.e_d_near;
   t.dock_bonus = r.dock_bonus; t.fail_penalty = r.fail_penalty;
   t.dock_e_d_max = c.dock.e_d_max;
@@ -120,10 +123,11 @@ inline bool out_of_bounds(const TaskConstants& t, double x, double y) {
   return !(x >= t.x_min && x <= t.x_max && y >= t.y_min && y <= t.y_max);
 }
 
-// Reward terms of §7, each as it enters the sum: total = ed + ed_dot + epsi + u - n - adot + terminal.
+// Reward terms of §7 and the project's speed limit r_over, each as it enters the sum:
+// total = ed + ed_dot + epsi + u - n - adot - over + terminal.
 struct Reward {
-  double ed, ed_dot, epsi, u, n, adot, terminal;
-  double total() const { return ed + ed_dot + epsi + u - n - adot + terminal; }
+  double ed, ed_dot, epsi, u, n, adot, over, terminal;
+  double total() const { return ed + ed_dot + epsi + u - n - adot - over + terminal; }
 };
 
 // e_d_prev: e_d of the previous step; step: the step number n after this step (1-based);
@@ -145,6 +149,7 @@ inline Reward shaping(const TaskConstants& t, const Errors& e, double e_d_prev, 
   rw.u = (t.C_u + t.alpha) * std::exp(-du * du / (2.0 * t.s_u * t.s_u)) - t.alpha;
   rw.n = t.C_n * std::pow(static_cast<double>(step) / t.max_steps, t.beta);
   rw.adot = t.C_adot * da_sum / t.h;
+  rw.over = t.C_over * std::max(0.0, std::abs(u) - t.u_over);
   rw.terminal = 0.0;
   return rw;
 }
@@ -202,7 +207,7 @@ struct TaskConstantsF {
   float x_lo, x_hi, y_lo, y_hi;
   // Reward.
   float C_ed, C_edd, C_epsi, C_u_plus_alpha, alpha, C_adot_inv_h, two_K;
-  float inv_2s_ed2, inv_2s_epsi2, inv_2s_u2, u_d_far, u_d_near, e_d_near, half_pi;
+  float inv_2s_ed2, inv_2s_epsi2, inv_2s_u2, u_d_far, u_d_near, e_d_near, half_pi, C_over, u_over;
   float dock_bonus, fail_penalty;
   // Success: u as exact thresholds; e_d, x~ and e_psi in float with a safety margin (near_boundary).
   float dock_e_d_max, dock_x_min, dock_u_lo, dock_u_hi, dock_e_psi_max;
@@ -235,6 +240,8 @@ struct TaskConstantsF {
     f.u_d_near = F(t.u_d_near);
     f.e_d_near = F(t.e_d_near);
     f.half_pi = F(kPi / 2);
+    f.C_over = F(t.C_over);
+    f.u_over = F(t.u_over);
     f.dock_bonus = F(t.dock_bonus);
     f.fail_penalty = F(t.fail_penalty);
     f.dock_e_d_max = F(t.dock_e_d_max);
@@ -302,11 +309,11 @@ inline std::int32_t near_boundary(const TaskConstantsF& t, float e_d, float x_t,
   return ed | xt | ps;
 }
 
-// The shaping terms of §7 except r_n (a table of the step, see DockingEnv) in float, each as it
+// The shaping terms of §7 and r_over, except r_n (a table of the step, see DockingEnv) in float, each as it
 // enters the sum. r_ed_dot = -(C_edd / 2)(tanh(K e_d_dot) + 1) is computed as the equal
 // -C_edd * logistic(2 K e_d_dot), which has no cancellation.
 struct RewardF {
-  float ed, ed_dot, epsi, u, adot;
+  float ed, ed_dot, epsi, u, adot, over;
 };
 inline RewardF shaping_f(const TaskConstantsF& t, float e_d2, float e_d, float e_psi, float e_d_prev, float u,
                          float da_sum) {
@@ -324,12 +331,14 @@ inline RewardF shaping_f(const TaskConstantsF& t, float e_d2, float e_d, float e
   const float du = u - u_d;
   rw.u = t.C_u_plus_alpha * simd::exp(-(du * du) * t.inv_2s_u2) - t.alpha;
   rw.adot = t.C_adot_inv_h * da_sum;
+  const float excess = (lt(u, 0.0f) ? -u : u) - t.u_over;
+  rw.over = gt(excess, 0.0f) ? t.C_over * excess : 0.0f;
   return rw;
 }
 
 // Reward::total() in float, same order.
 inline float total_f(const RewardF& r, float r_n, float terminal) {
-  return r.ed + r.ed_dot + r.epsi + r.u - r_n - r.adot + terminal;
+  return r.ed + r.ed_dot + r.epsi + r.u - r_n - r.adot - r.over + terminal;
 }
 
 }  // namespace otter::task

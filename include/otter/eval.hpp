@@ -95,6 +95,7 @@ struct EpisodeMetrics {
   double time_to_dock = 0;                 // [s], NaN unless docked
   double mean_abs_dn_dt = 0;               // [rad/s^2], NaN if steps < 2
   double saturated_fraction = 0;           // of steps 1..T
+  double max_abs_u = 0;                    // [m/s] peak abs(surge) over rows 0..T
   std::uint64_t seed = 0;                  // env seed the episode ran with
 };
 
@@ -131,7 +132,7 @@ struct Summary {
   Interval wilson{0, 1};
   Stat final_e_d, final_x, final_u, final_abs_e_psi_deg;  // over all episodes
   Stat time_to_dock;                                      // over docked episodes
-  Stat mean_abs_dn_dt, saturated_fraction, steps;
+  Stat mean_abs_dn_dt, saturated_fraction, max_abs_u, steps;
   std::vector<GroupSummary> groups;                       // in order of first appearance
 };
 Summary summarize(const Suite& suite, const std::vector<EpisodeMetrics>& m);
