@@ -216,6 +216,8 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
   has_fixed_init_.assign(n_, 0);
   fixed_init_.assign(n_, EpisodeInit{});
   ended_.assign(n_, EpisodeStats{});
+  final_state_.assign(n_, VesselState{});
+  final_command_.assign(n_, {0.f, 0.f});
   finished_.reserve(n_);
   reset(seed);
 }
@@ -523,6 +525,8 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
     const int i = base + l;
     if (s.out[l] != kOutDiverged) std::copy_n(obs_.data() + i * D, D, final_obs_.data() + i * D);
     ended_[i] = EpisodeStats{i, episode_[i], ret_[i], steps_[i], static_cast<Outcome>(s.out[l])};
+    final_state_[i] = state_.vessel(i);
+    final_command_[i] = {state_.n_cmd[0][i], state_.n_cmd[1][i]};
     s.ended->push_back(i);
     ++episode_[i];
     begin_episode(i);

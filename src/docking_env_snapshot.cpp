@@ -114,6 +114,8 @@ void DockingEnv::serialize(Archive& ar) {
   ar.vec(has_fixed_init_);
   ar.vec(fixed_init_);
   ar.vec(ended_);
+  ar.vec(final_state_);
+  ar.vec(final_command_);
   ar.pod(counters_);
 }
 

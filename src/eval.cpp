@@ -539,21 +539,6 @@ TrajRow make_row(const task::TaskConstants& tc, const VesselState& s, double t, 
   return r;
 }
 
-bool same_lane(const BatchState<float>& a, const BatchState<float>& b, int i) {
-  for (int k = 0; k < 6; ++k) {
-    if (std::memcmp(&a.eta[k][i], &b.eta[k][i], sizeof(float)) != 0) return false;
-    if (std::memcmp(&a.nu[k][i], &b.nu[k][i], sizeof(float)) != 0) return false;
-  }
-  return true;
-}
-
-// The env's action sanitising and mapping (docking_env.cpp, §6), in the same float arithmetic.
-float command_of(float a, float n_max, float n_min) {
-  if (!std::isfinite(a)) a = 0.f;
-  else if (a > 1.f || a < -1.f) a = a > 1.f ? 1.f : -1.f;
-  return a >= 0.f ? a * n_max : -a * n_min;
-}
-
 void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>& idx, std::uint64_t seed,
                Policy& policy, const RunOptions& opt, RunResult& res) {
   const int n = static_cast<int>(idx.size());
@@ -566,11 +551,7 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
   for (int k = 0; k < n; ++k) env.set_fixed_init(k, suite.episodes[idx[k]].init);
   env.reset(seed);
   const task::TaskConstants tc = task::TaskConstants::from(cfg);
-  const KernelConstants<float> kc = make_kernel_constants<float>(env.model());
-  StepOptions so;
-  so.h = cfg.sim.h;
-  so.substeps = cfg.sim.substeps;
-  so.propeller = cfg.sim.propeller;
+  const KernelConstants<float> kc = make_kernel_constants<float>(env.model());  // propeller limits
   const double h = cfg.sim.h;
 
   std::vector<Trajectory> traj(n);
@@ -581,11 +562,10 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
     traj[k].push_back(make_row(tc, env.true_state(k), 0.0, n0, n1, 0.0, 0.0));
   }
   std::vector<float> obs_buf(static_cast<std::size_t>(n) * d), act_buf(2 * static_cast<std::size_t>(n));
-  std::vector<float> actions(2 * static_cast<std::size_t>(n), 0.f), ncmd(2 * static_cast<std::size_t>(n), 0.f);
+  std::vector<float> actions(2 * static_cast<std::size_t>(n), 0.f);
   std::vector<std::uint64_t> keys(n);
   std::vector<int> rows;
   std::vector<double> ret(n, 0.0);
-  BatchState<float> shadow(n);
   int remaining = n;
   for (int step = 1; remaining > 0; ++step) {
     rows.clear();
@@ -604,30 +584,17 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
       actions[2 * rows[j]] = act_buf[2 * j];
       actions[2 * rows[j] + 1] = act_buf[2 * j + 1];
     }
-    for (int i = 0; i < 2 * n; ++i) ncmd[i] = command_of(actions[i], kc.n_max, kc.n_min);
-    shadow = env.state();  // the pre-step state, to recover the true final state of episodes that end
     env.step(actions.data(), actions.size());
     res.env_steps += n;
     const std::uint8_t* oc = env.outcome();
     for (const EpisodeStats& st : env.finished()) ret[st.env] = st.ret;
-    // Re-step the blocks holding an ended active episode: the env has already reset those vessels.
-    int last_block = -1;
+    // An ended episode's last row is its final state: the env has already reset that vessel.
+    const BatchState<float>& now = env.state();
     for (int k : rows) {
-      if (oc[k] == 0 || k / kBlock == last_block) continue;
-      const int b = k / kBlock;
-      last_block = b;
-      for (int i = b * kBlock; i < std::min((b + 1) * kBlock, n); ++i) {
-        shadow.n_cmd[0][i] = ncmd[2 * i];
-        shadow.n_cmd[1][i] = ncmd[2 * i + 1];
-      }
-      step_blocks(kc, shadow, so, b, b + 1);
-      for (int i = b * kBlock; i < std::min((b + 1) * kBlock, n); ++i)
-        if (oc[i] == 0 && !same_lane(shadow, env.state(), i))
-          throw std::logic_error("run_suite: replayed physics differs from the env's (env " + std::to_string(i) + ")");
-    }
-    for (int k : rows) {
-      const VesselState s = oc[k] ? shadow.vessel(k) : env.true_state(k);
-      traj[k].push_back(make_row(tc, s, step * h, ncmd[2 * k], ncmd[2 * k + 1], actions[2 * k], actions[2 * k + 1]));
+      const bool ended = oc[k] != 0;
+      const VesselState s = ended ? env.final_state(k) : env.true_state(k);
+      const std::array<float, 2> nc = ended ? env.final_command(k) : std::array<float, 2>{now.n_cmd[0][k], now.n_cmd[1][k]};
+      traj[k].push_back(make_row(tc, s, step * h, nc[0], nc[1], actions[2 * k], actions[2 * k + 1]));
       if (oc[k] == 0) continue;
       active[k] = 0;
       --remaining;

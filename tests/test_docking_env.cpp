@@ -172,6 +172,37 @@ TEST(DockingEnv, TruncationAfterExactlyMaxStepsWithFinalObservation) {
   EXPECT_FLOAT_EQ(env.reward_term(kTerminal)[0], static_cast<float>(cfg.reward.fail_penalty));
 }
 
+// final_state() / final_command() are the true state and commands the ended episode reached: the
+// same as those of a twin env that does not end there (constant actions, so the step limit, the
+// only difference, changes no physics), while state() already holds the new episode's start.
+TEST(DockingEnv, FinalStateIsTheStateTheEpisodeEndedIn) {
+  TaskConfig cfg = case3();
+  cfg.sim.max_steps = 40;
+  TaskConfig longer = cfg;
+  longer.sim.max_steps = 1000;
+  DockingEnv env(cfg, 8, 2, 2), twin(longer, 8, 2, 2);
+  std::vector<float> act(16);
+  for (int i = 0; i < 8; ++i) act[2 * i] = 0.3f, act[2 * i + 1] = 0.1f * i - 0.2f;
+  for (int k = 1; k <= 40; ++k) {
+    env.step(act.data(), act.size());
+    twin.step(act.data(), act.size());
+  }
+  ASSERT_EQ(env.finished().size(), 8u);
+  for (int i = 0; i < 8; ++i) {
+    const VesselState f = env.final_state(i), t = twin.true_state(i);
+    for (int k = 0; k < 6; ++k) {
+      EXPECT_EQ(f.eta[k], t.eta[k]) << "env " << i << " eta " << k;
+      EXPECT_EQ(f.nu[k], t.nu[k]) << "env " << i << " nu " << k;
+    }
+    EXPECT_EQ(env.final_command(i)[0], twin.state().n_cmd[0][i]);
+    EXPECT_EQ(env.final_command(i)[1], twin.state().n_cmd[1][i]);
+    EXPECT_EQ(env.final_command(i)[0], static_cast<float>(env.action_to_n(act[2 * i])));
+    // The env itself has moved on to the next episode's start.
+    EXPECT_NE(env.true_state(i).eta[0], f.eta[0]);
+    EXPECT_DOUBLE_EQ(env.true_state(i).eta[0], static_cast<float>(env.episode_init(i).x0));
+  }
+}
+
 TEST(DockingEnv, RewardIsTheSumOfItsTerms) {
   DockingEnv env(case3(), 64, 8, 2);
   std::vector<float> act(128);

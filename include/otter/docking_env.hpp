@@ -84,6 +84,11 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   // True state (for evaluation, plots and tests). Read-only.
   const BatchState<float>& state() const { return state_; }
   VesselState true_state(int env) const { return state_.vessel(env); }
+  // The true state and the propeller commands n_cmd (left, right) [rad/s] at the end of the
+  // episode that ended in the last step, where outcome() is not running; like final_obs(), the
+  // state and commands of the new episode are already in state().
+  const VesselState& final_state(int env) const { return final_state_[env]; }
+  const std::array<float, 2>& final_command(int env) const { return final_command_[env]; }
   // Overwrite env i's true state mid-episode (tests and tools; e.g. to inject a fault). The next
   // step() continues from it; the current observation row is not rewritten.
   void set_true_state(int env, const VesselState& s);
@@ -149,6 +154,8 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   std::vector<std::uint8_t> has_fixed_init_;
   std::vector<EpisodeInit> fixed_init_;
   std::vector<EpisodeStats> ended_;             // per env, valid where outcome_ != running
+  std::vector<VesselState> final_state_;        // per env, valid where outcome_ != running
+  std::vector<std::array<float, 2>> final_command_;
   std::vector<std::vector<int>> ended_by_thread_;  // envs that ended in the last step, per thread
   InputCounters counters_;
 };
