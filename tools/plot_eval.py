@@ -22,6 +22,7 @@ import json
 import math
 import os
 import sys
+import tomllib
 
 try:
     import matplotlib
@@ -120,39 +121,18 @@ class Run:
 
 
 def parse_world(toml_text):
-    """The few task values the plots need, from the resolved config TOML (simple key = value)."""
-    w = {"x_min": -2.0, "x_max": 10.0, "y_min": -5.0, "y_max": 5.0, "x_d": 0.0, "y_d": 0.0,
-         "e_d_max": 1.0, "dock_x_min": 0.0, "e_d_near": 3.0, "u_d_far": 1.0, "u_d_near": 0.2,
-         "e_psi_max_deg": 45.0, "u_max": 0.2}
-    table = ""
-    for line in toml_text.splitlines():
-        line = line.split("#", 1)[0].strip()
-        if not line:
-            continue
-        if line.startswith("["):
-            table = line.strip("[]").strip()
-            continue
-        if "=" not in line:
-            continue
-        k, v = (x.strip() for x in line.split("=", 1))
-        try:
-            val = float(v)
-        except ValueError:
-            continue
-        if table == "world" and k in w:
-            w[k] = val
-        elif table == "dock":
-            if k == "e_d_max":
-                w["e_d_max"] = val
-            elif k == "x_min":
-                w["dock_x_min"] = val
-            elif k == "e_psi_max_deg":
-                w["e_psi_max_deg"] = val
-            elif k == "u_max":
-                w["u_max"] = val
-        elif table == "reward" and k in ("e_d_near", "u_d_far", "u_d_near"):
-            w[k] = val
-    return w
+    """The task values the plots need, from the run's fully resolved config (summary.json's
+    config_toml, which otter_eval writes with every key), read with tomllib."""
+    c = tomllib.loads(toml_text)
+    try:
+        world, dock, reward = c["world"], c["dock"], c["reward"]
+        return {"x_min": world["x_min"], "x_max": world["x_max"], "y_min": world["y_min"],
+                "y_max": world["y_max"], "x_d": world["x_d"], "y_d": world["y_d"],
+                "e_d_max": dock["e_d_max"], "dock_x_min": dock["x_min"], "e_psi_max_deg": dock["e_psi_max_deg"],
+                "u_max": dock["u_max"], "e_d_near": reward["e_d_near"], "u_d_far": reward["u_d_far"],
+                "u_d_near": reward["u_d_near"]}
+    except KeyError as e:
+        raise SystemExit(f"plot_eval.py: summary.json's config_toml has no key {e}: not an otter_eval output?")
 
 
 # ---- drawing helpers -----------------------------------------------------------------------------
