@@ -16,13 +16,7 @@ namespace otter::bench {
 // Realistic case 3 (measured current, DVL): the TaskConfig defaults.
 inline TaskConfig case3_config() { return TaskConfig{}; }
 
-inline StepOptions step_options(const TaskConfig& c) {
-  StepOptions o;
-  o.h = c.sim.h;
-  o.substeps = c.sim.substeps;
-  o.propeller = c.sim.propeller;
-  return o;
-}
+inline StepOptions step_options(const TaskConfig& c) { return otter::step_options(c.sim); }
 
 // Vessel i's initial state drawn as the env does (§2, §3), at the hydrostatic equilibrium.
 inline VesselState initial_state(const TaskConfig& c, const Equilibrium& eq, std::uint64_t seed, int i,

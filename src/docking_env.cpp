@@ -162,9 +162,7 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
   tc_ = task::TaskConstants::from(cfg_);
   tf_ = task::TaskConstantsF::from(tc_);
   kc_ = make_kernel_constants<float>(model_);
-  opts_.h = cfg_.sim.h;
-  opts_.substeps = cfg_.sim.substeps;
-  opts_.propeller = cfg_.sim.propeller;
+  opts_ = step_options(cfg_.sim);
   eq_ = hydrostatic_equilibrium(model_);
   n_ = num_envs;
   padded_ = padded_size(n_);
@@ -348,143 +346,152 @@ void DockingEnv::write_rows(const float* soa, int b, std::uint32_t lanes, float*
   else store_rows<8>(soa, rows, lanes);
 }
 
-void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch& s) {
+void DockingEnv::sanitize_actions_block(int b, const float* actions, Scratch& s) {
+  const int base = b * kBlock;
+  const int valid = std::min(kBlock, n_ - base);
   const float n_max = kc_.n_max, n_min = kc_.n_min;
+  const float* src = actions + 2 * static_cast<std::size_t>(base);
+  if (valid < kBlock) {
+    std::fill(s.act, s.act + 2 * kBlock, 0.f);
+    std::copy(src, src + 2 * valid, s.act);
+    src = s.act;
+  }
+  {
+    const float* __restrict in = src;
+    float* __restrict ac0 = a_cur_[0].data() + base;
+    float* __restrict ac1 = a_cur_[1].data() + base;
+    float* __restrict nc0 = state_.n_cmd[0].data() + base;
+    float* __restrict nc1 = state_.n_cmd[1].data() + base;
+    std::int32_t nf = 0, cl = 0;
+#pragma omp simd reduction(+ : nf, cl)
+    for (int l = 0; l < kBlock; ++l) {
+      float a0 = in[2 * l], a1 = in[2 * l + 1];
+      const float m0 = std::abs(a0), m1 = std::abs(a1);
+      const bool f0 = simd::le(m0, 3.40282347e38f), f1 = simd::le(m1, 3.40282347e38f);  // finite
+      const bool c0 = f0 & simd::gt(m0, 1.f), c1 = f1 & simd::gt(m1, 1.f);
+      nf += static_cast<std::int32_t>(!f0) + static_cast<std::int32_t>(!f1);
+      cl += static_cast<std::int32_t>(c0) + static_cast<std::int32_t>(c1);
+      const float s0 = simd::gt(a0, 0.f) ? 1.f : -1.f, s1 = simd::gt(a1, 0.f) ? 1.f : -1.f;
+      a0 = c0 ? s0 : a0;
+      a1 = c1 ? s1 : a1;
+      a0 = f0 ? a0 : 0.f;
+      a1 = f1 ? a1 : 0.f;
+      ac0[l] = a0;
+      ac1[l] = a1;
+      nc0[l] = simd::ge(a0, 0.f) ? a0 * n_max : -a0 * n_min;
+      nc1[l] = simd::ge(a1, 0.f) ? a1 * n_max : -a1 * n_min;
+    }
+    s.nonfinite += nf;
+    s.clipped += cl;
+  }
+}
+
+std::int32_t DockingEnv::task_block(int b, Scratch& s) {
+  const int base = b * kBlock;
+  const int valid = std::min(kBlock, n_ - base);
   const task::TaskConstantsF t = tf_;
   const float* __restrict rn_table = rn_table_.data();
-  for (int b = b0; b < b1; ++b) {
-    const int base = b * kBlock;
-    const int valid = std::min(kBlock, n_ - base);
-
-    // 1. Actions (§6): non-finite -> 0, out of range -> clipped, both counted.
-    const float* src = actions + 2 * static_cast<std::size_t>(base);
-    if (valid < kBlock) {
-      std::fill(s.act, s.act + 2 * kBlock, 0.f);
-      std::copy(src, src + 2 * valid, s.act);
-      src = s.act;
-    }
-    {
-      const float* __restrict in = src;
-      float* __restrict ac0 = a_cur_[0].data() + base;
-      float* __restrict ac1 = a_cur_[1].data() + base;
-      float* __restrict nc0 = state_.n_cmd[0].data() + base;
-      float* __restrict nc1 = state_.n_cmd[1].data() + base;
-      std::int32_t nf = 0, cl = 0;
-#pragma omp simd reduction(+ : nf, cl)
-      for (int l = 0; l < kBlock; ++l) {
-        float a0 = in[2 * l], a1 = in[2 * l + 1];
-        const float m0 = std::abs(a0), m1 = std::abs(a1);
-        const bool f0 = simd::le(m0, 3.40282347e38f), f1 = simd::le(m1, 3.40282347e38f);  // finite
-        const bool c0 = f0 & simd::gt(m0, 1.f), c1 = f1 & simd::gt(m1, 1.f);
-        nf += static_cast<std::int32_t>(!f0) + static_cast<std::int32_t>(!f1);
-        cl += static_cast<std::int32_t>(c0) + static_cast<std::int32_t>(c1);
-        const float s0 = simd::gt(a0, 0.f) ? 1.f : -1.f, s1 = simd::gt(a1, 0.f) ? 1.f : -1.f;
-        a0 = c0 ? s0 : a0;
-        a1 = c1 ? s1 : a1;
-        a0 = f0 ? a0 : 0.f;
-        a1 = f1 ? a1 : 0.f;
-        ac0[l] = a0;
-        ac1[l] = a1;
-        nc0[l] = simd::ge(a0, 0.f) ? a0 * n_max : -a0 * n_min;
-        nc1[l] = simd::ge(a1, 0.f) ? a1 * n_max : -a1 * n_min;
-      }
-      s.nonfinite += nf;
-      s.clipped += cl;
-    }
-
-    // 2. Physics.
-    step_blocks(kc_, state_, opts_, b, b + 1);
-
-    // 3. Task on the true state: errors, reward terms, provisional outcome, flags.
-    for (int l = 0; l < kBlock; ++l) s.bad[l] = state_.nonfinite[base + l];
-    std::copy_n(ret_.data() + base, kBlock, s.ret0);
-    std::int32_t any = 0;
-    {
-      const float* __restrict px = state_.eta[0].data() + base;
-      const float* __restrict py = state_.eta[1].data() + base;
-      const float* __restrict ppsi = state_.eta[5].data() + base;
-      const float* __restrict pu = state_.nu[0].data() + base;
-      const std::int32_t* __restrict pbad = s.bad;
-      const float* __restrict ac0 = a_cur_[0].data() + base;
-      const float* __restrict ac1 = a_cur_[1].data() + base;
-      float* __restrict ap0 = a_prev_[0].data() + base;
-      float* __restrict ap1 = a_prev_[1].data() + base;
-      float* __restrict edp = e_d_prev_.data() + base;
-      std::int32_t* __restrict psteps = steps_.data() + base;
-      double* __restrict pret = ret_.data() + base;
-      float* __restrict t_ed = terms_[kRed].data() + base;
-      float* __restrict t_edd = terms_[kRedDot].data() + base;
-      float* __restrict t_epsi = terms_[kRepsi].data() + base;
-      float* __restrict t_u = terms_[kRu].data() + base;
-      float* __restrict t_n = terms_[kRn].data() + base;
-      float* __restrict t_adot = terms_[kRadot].data() + base;
-      float* __restrict t_over = terms_[kRover].data() + base;
-      float* __restrict t_term = terms_[kTerminal].data() + base;
-      float* __restrict prew = reward_.data() + base;
-      std::int32_t* __restrict pout = s.out;
-      std::int32_t* __restrict pflag = s.flag;
-      const int max_steps = t.max_steps;
+  for (int l = 0; l < kBlock; ++l) s.bad[l] = state_.nonfinite[base + l];
+  std::copy_n(ret_.data() + base, kBlock, s.ret0);
+  std::int32_t any = 0;
+  {
+    const float* __restrict px = state_.eta[0].data() + base;
+    const float* __restrict py = state_.eta[1].data() + base;
+    const float* __restrict ppsi = state_.eta[5].data() + base;
+    const float* __restrict pu = state_.nu[0].data() + base;
+    const std::int32_t* __restrict pbad = s.bad;
+    const float* __restrict ac0 = a_cur_[0].data() + base;
+    const float* __restrict ac1 = a_cur_[1].data() + base;
+    float* __restrict ap0 = a_prev_[0].data() + base;
+    float* __restrict ap1 = a_prev_[1].data() + base;
+    float* __restrict edp = e_d_prev_.data() + base;
+    std::int32_t* __restrict psteps = steps_.data() + base;
+    double* __restrict pret = ret_.data() + base;
+    float* __restrict t_ed = terms_[kRewDistance].data() + base;
+    float* __restrict t_edd = terms_[kRewApproachRate].data() + base;
+    float* __restrict t_epsi = terms_[kRewHeading].data() + base;
+    float* __restrict t_u = terms_[kRewSurge].data() + base;
+    float* __restrict t_n = terms_[kRewTime].data() + base;
+    float* __restrict t_adot = terms_[kRewThrustRate].data() + base;
+    float* __restrict t_over = terms_[kRewOverspeed].data() + base;
+    float* __restrict t_term = terms_[kRewTerminal].data() + base;
+    float* __restrict prew = reward_.data() + base;
+    std::int32_t* __restrict pout = s.out;
+    std::int32_t* __restrict pflag = s.flag;
+    const int max_steps = t.max_steps;
 #pragma omp simd reduction(| : any)
-      for (int l = 0; l < kBlock; ++l) {
-        const float x = px[l], y = py[l], psi = ppsi[l], u = pu[l];
-        const bool div = pbad[l] != 0;
-        const std::int32_t n = psteps[l] + 1;
-        const task::ErrorsF e = task::errors_f(t, x, y, psi);
-        const float x_t = e.x_t, e_d2 = e.e_d2, e_d = e.e_d, e_psi = e.e_psi;
-        const float da = std::abs(ac0[l] - ap0[l]) + std::abs(ac1[l] - ap1[l]);
-        const task::RewardF rw = task::shaping_f(t, e_d2, e_d, e_psi, edp[l], u, da);
-        const float r_n = rn_table[n < max_steps ? n : max_steps];
-        const bool dock = task::docked_f(t, e_d, x_t, e_psi, u);
-        const bool inb = task::in_bounds_f(t, x, y);
-        // Priority diverged > docked > out of bounds > step limit, as unconditional selects (a nested
-        // ?: lets GCC sink the float comparisons into branches, which it then cannot vectorise).
-        std::int32_t out = n >= max_steps ? kOutLimit : kOutRunning;
-        out = inb ? out : kOutOob;
-        out = dock ? kOutDocked : out;
-        out = div ? kOutDiverged : out;
-        const std::int32_t near = div ? 0 : task::near_boundary(t, e_d, x_t, e_psi, x, y, psi);
-        const float terminal = out == kOutRunning ? 0.f : (out == kOutDocked ? t.dock_bonus : t.fail_penalty);
-        // A diverged vessel gets no shaping from its broken state, the failure penalty only.
-        const float ed = div ? 0.f : rw.ed, edd = div ? 0.f : rw.ed_dot, epsi = div ? 0.f : rw.epsi;
-        const float ru = div ? 0.f : rw.u, rn = div ? 0.f : r_n, radot = div ? 0.f : rw.adot;
-        const float rover = div ? 0.f : rw.over;
-        const float total = ed + edd + epsi + ru - rn - radot - rover + terminal;
-        t_ed[l] = ed;
-        t_edd[l] = edd;
-        t_epsi[l] = epsi;
-        t_u[l] = ru;
-        t_n[l] = rn;
-        t_adot[l] = radot;
-        t_over[l] = rover;
-        t_term[l] = terminal;
-        prew[l] = total;
-        // Near-boundary lanes may get another outcome (terminal, total, return) in the scalar pass.
-        pret[l] += static_cast<double>(total);  // near-boundary lanes: redone from s.ret0 if needed
-        edp[l] = div ? edp[l] : e_d;
-        ap0[l] = ac0[l];
-        ap1[l] = ac1[l];
-        psteps[l] = l < valid ? n : 0;  // padded lanes never end; keep their count at 0
-        pout[l] = out;
-        const std::int32_t flag = near * kFlagNear | (out != kOutRunning ? kFlagEnded : 0);
-        pflag[l] = l < valid ? flag : 0;
-        any |= pflag[l];
-      }
+    for (int l = 0; l < kBlock; ++l) {
+      const float x = px[l], y = py[l], psi = ppsi[l], u = pu[l];
+      const bool div = pbad[l] != 0;
+      const std::int32_t n = psteps[l] + 1;
+      const task::ErrorsF e = task::errors_f(t, x, y, psi);
+      const float x_t = e.x_t, e_d2 = e.e_d2, e_d = e.e_d, e_psi = e.e_psi;
+      const float da = std::abs(ac0[l] - ap0[l]) + std::abs(ac1[l] - ap1[l]);
+      const task::RewardF rw = task::shaping_f(t, e_d2, e_d, e_psi, edp[l], u, da);
+      const float r_n = rn_table[n < max_steps ? n : max_steps];
+      const bool dock = task::docked_f(t, e_d, x_t, e_psi, u);
+      const bool inb = task::in_bounds_f(t, x, y);
+      // Priority diverged > docked > out of bounds > step limit, as unconditional selects (a nested
+      // ?: lets GCC sink the float comparisons into branches, which it then cannot vectorise).
+      std::int32_t out = n >= max_steps ? kOutLimit : kOutRunning;
+      out = inb ? out : kOutOob;
+      out = dock ? kOutDocked : out;
+      out = div ? kOutDiverged : out;
+      const std::int32_t near = div ? 0 : task::near_boundary(t, e_d, x_t, e_psi, x, y, psi);
+      const float terminal = out == kOutRunning ? 0.f : (out == kOutDocked ? t.dock_bonus : t.fail_penalty);
+      // A diverged vessel gets no shaping from its broken state, the failure penalty only.
+      const float ed = div ? 0.f : rw.ed, edd = div ? 0.f : rw.ed_dot, epsi = div ? 0.f : rw.epsi;
+      const float ru = div ? 0.f : rw.u, rn = div ? 0.f : r_n, radot = div ? 0.f : rw.adot;
+      const float rover = div ? 0.f : rw.over;
+      const float total = ed + edd + epsi + ru - rn - radot - rover + terminal;
+      t_ed[l] = ed;
+      t_edd[l] = edd;
+      t_epsi[l] = epsi;
+      t_u[l] = ru;
+      t_n[l] = rn;
+      t_adot[l] = radot;
+      t_over[l] = rover;
+      t_term[l] = terminal;
+      prew[l] = total;
+      // Near-boundary lanes may get another outcome (terminal, total, return) in the scalar pass.
+      pret[l] += static_cast<double>(total);  // near-boundary lanes: redone from s.ret0 if needed
+      edp[l] = div ? edp[l] : e_d;
+      ap0[l] = ac0[l];
+      ap1[l] = ac1[l];
+      psteps[l] = l < valid ? n : 0;  // padded lanes never end; keep their count at 0
+      pout[l] = out;
+      const std::int32_t flag = near * kFlagNear | (out != kOutRunning ? kFlagEnded : 0);
+      pflag[l] = l < valid ? flag : 0;
+      any |= pflag[l];
     }
-    for (int l = 0; l < valid; ++l) s.diverged += s.bad[l];
+  }
+  for (int l = 0; l < valid; ++l) s.diverged += s.bad[l];
+  return any;
+}
 
-    // 4-6. Rare paths; the common case is one vectorised observation pass.
-    if (any) {
+void DockingEnv::publish_block(int b, const Scratch& s) {
+  const int base = b * kBlock;
+  for (int l = 0; l < kBlock; ++l) {
+    const std::int32_t o = s.out[l];
+    outcome_[base + l] = static_cast<std::uint8_t>(o);
+    terminated_[base + l] = o == kOutDocked || o == kOutOob || o == kOutDiverged;
+    truncated_[base + l] = o == kOutLimit;
+  }
+}
+
+// The order of a step, per block: sanitise actions -> physics -> task -> rare scalar pass (episode
+// ends, near-boundary decisions, autoreset) or the vectorised observation -> outcome flags.
+void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch& s) {
+  for (int b = b0; b < b1; ++b) {
+    sanitize_actions_block(b, actions, s);
+    step_blocks(kc_, state_, opts_, b, b + 1);
+    if (task_block(b, s)) {
       finish_block_scalar(b, s);
     } else {
       observe_block(b, s.obs);
       write_rows(s.obs, b, (1u << kBlock) - 1, obs_.data());
     }
-    for (int l = 0; l < kBlock; ++l) {
-      const std::int32_t o = s.out[l];
-      outcome_[base + l] = static_cast<std::uint8_t>(o);
-      terminated_[base + l] = o == kOutDocked || o == kOutOob || o == kOutDiverged;
-      truncated_[base + l] = o == kOutLimit;
-    }
+    publish_block(b, s);
   }
 }
 
@@ -503,9 +510,9 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
       else if (task::out_of_bounds(tc_, x, y)) o = kOutOob;
       else if (steps_[i] >= tc_.max_steps) o = kOutLimit;
       const float terminal = o == kOutRunning ? 0.f : (o == kOutDocked ? tf_.dock_bonus : tf_.fail_penalty);
-      const float total = terms_[kRed][i] + terms_[kRedDot][i] + terms_[kRepsi][i] + terms_[kRu][i] -
-                          terms_[kRn][i] - terms_[kRadot][i] - terms_[kRover][i] + terminal;
-      terms_[kTerminal][i] = terminal;
+      const float total = terms_[kRewDistance][i] + terms_[kRewApproachRate][i] + terms_[kRewHeading][i] + terms_[kRewSurge][i] -
+                          terms_[kRewTime][i] - terms_[kRewThrustRate][i] - terms_[kRewOverspeed][i] + terminal;
+      terms_[kRewTerminal][i] = terminal;
       reward_[i] = total;
       ret_[i] = s.ret0[l] + static_cast<double>(total);
       s.out[l] = o;

@@ -169,7 +169,7 @@ TEST(DockingEnv, TruncationAfterExactlyMaxStepsWithFinalObservation) {
     EXPECT_GT(std::abs(env.final_obs()[i * d + 0] - env.obs()[i * d + 0]), 1e-4);
   }
   // The step-limit step pays f in its terminal term.
-  EXPECT_FLOAT_EQ(env.reward_term(kTerminal)[0], static_cast<float>(cfg.reward.fail_penalty));
+  EXPECT_FLOAT_EQ(env.reward_term(kRewTerminal)[0], static_cast<float>(cfg.reward.fail_penalty));
 }
 
 // final_state() / final_command() are the true state and commands the ended episode reached: the
@@ -211,9 +211,9 @@ TEST(DockingEnv, RewardIsTheSumOfItsTerms) {
     fill_actions(act, 64, k);
     env.step(act.data(), act.size());
     for (int i = 0; i < 64; ++i) {
-      const double sum = double(env.reward_term(kRed)[i]) + env.reward_term(kRedDot)[i] +
-                         env.reward_term(kRepsi)[i] + env.reward_term(kRu)[i] - env.reward_term(kRn)[i] -
-                         env.reward_term(kRadot)[i] - env.reward_term(kRover)[i] + env.reward_term(kTerminal)[i];
+      const double sum = double(env.reward_term(kRewDistance)[i]) + env.reward_term(kRewApproachRate)[i] +
+                         env.reward_term(kRewHeading)[i] + env.reward_term(kRewSurge)[i] - env.reward_term(kRewTime)[i] -
+                         env.reward_term(kRewThrustRate)[i] - env.reward_term(kRewOverspeed)[i] + env.reward_term(kRewTerminal)[i];
       ASSERT_NEAR(env.reward()[i], sum, 1e-4 * (1 + std::abs(sum)));
       for (int t = 0; t < kNumRewardTerms; ++t) nonzero_terms[t] += env.reward_term(t)[i] != 0.f;
     }
@@ -295,7 +295,7 @@ TEST(DockingEnv, DockingEpisodeEndsDockedWithBonus) {
   env.step(act.data(), act.size());
   EXPECT_EQ(env.terminated()[0], 1);
   EXPECT_EQ(env.outcome()[0], static_cast<std::uint8_t>(Outcome::docked));
-  EXPECT_FLOAT_EQ(env.reward_term(kTerminal)[0], static_cast<float>(cfg.reward.dock_bonus));
+  EXPECT_FLOAT_EQ(env.reward_term(kRewTerminal)[0], static_cast<float>(cfg.reward.dock_bonus));
   ASSERT_FALSE(env.finished().empty());
   EXPECT_EQ(env.finished()[0].outcome, Outcome::docked);
   EXPECT_EQ(env.finished()[0].length, 1);

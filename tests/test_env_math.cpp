@@ -380,14 +380,14 @@ TEST(DockingEnvFast, RewardTermsFollowTheFormulasOnTheTrueState) {
       e_prev[i] = e.e_d;
       if (switching) continue;
       const double tol = 1e-5;
-      ASSERT_NEAR(env.reward_term(kRed)[i], r.ed, tol * (1 + std::abs(r.ed)));
+      ASSERT_NEAR(env.reward_term(kRewDistance)[i], r.ed, tol * (1 + std::abs(r.ed)));
       // e_d_dot = (e_d - e_prev) / h amplifies the float rounding of e_d by 1 / h = 20 (times K).
-      ASSERT_NEAR(env.reward_term(kRedDot)[i], r.ed_dot, 2e-4 * (1 + std::abs(r.ed_dot)));
-      ASSERT_NEAR(env.reward_term(kRepsi)[i], r.epsi, tol * (1 + std::abs(r.epsi)));
-      ASSERT_NEAR(env.reward_term(kRu)[i], r.u, 1e-4 * (1 + std::abs(r.u)));
-      ASSERT_NEAR(env.reward_term(kRn)[i], r.n, tol * (1 + std::abs(r.n)));
-      ASSERT_NEAR(env.reward_term(kRadot)[i], r.adot, tol * (1 + std::abs(r.adot)));
-      ASSERT_NEAR(env.reward_term(kRover)[i], r.over, tol * (1 + std::abs(r.over)));
+      ASSERT_NEAR(env.reward_term(kRewApproachRate)[i], r.ed_dot, 2e-4 * (1 + std::abs(r.ed_dot)));
+      ASSERT_NEAR(env.reward_term(kRewHeading)[i], r.epsi, tol * (1 + std::abs(r.epsi)));
+      ASSERT_NEAR(env.reward_term(kRewSurge)[i], r.u, 1e-4 * (1 + std::abs(r.u)));
+      ASSERT_NEAR(env.reward_term(kRewTime)[i], r.n, tol * (1 + std::abs(r.n)));
+      ASSERT_NEAR(env.reward_term(kRewThrustRate)[i], r.adot, tol * (1 + std::abs(r.adot)));
+      ASSERT_NEAR(env.reward_term(kRewOverspeed)[i], r.over, tol * (1 + std::abs(r.over)));
       ++checked;
     }
     prev_act = act;

@@ -34,9 +34,20 @@
 
 namespace otter {
 
-// Reward terms of §7, one array each (num_envs), written every step. The total reward is
-// r_ed + r_ed_dot + r_epsi + r_u - r_n - r_adot - r_over + terminal.
-enum RewardTerm : int { kRed = 0, kRedDot, kRepsi, kRu, kRn, kRadot, kRover, kTerminal, kNumRewardTerms };
+// Reward terms of §7 and the speed limit, one array each (num_envs), written every step, each as
+// it enters the sum: reward = r_ed + r_ed_dot + r_epsi + r_u - r_n - r_adot - r_over + terminal.
+// reward_term_name() gives the symbol (e.g. "r_ed"), used in every output.
+enum RewardTerm : int {
+  kRewDistance = 0,  // r_ed: closeness to the dock while approaching
+  kRewApproachRate,  // r_ed_dot: <= 0, costs receding
+  kRewHeading,       // r_epsi: heading error within e_d_near while approaching
+  kRewSurge,         // r_u: surge speed near u_d
+  kRewTime,          // r_n: time cost (subtracted)
+  kRewThrustRate,    // r_adot: action-rate cost (subtracted)
+  kRewOverspeed,     // r_over: speed above u_over (subtracted)
+  kRewTerminal,      // g on docking, f on a failure, else 0
+  kNumRewardTerms
+};
 const char* reward_term_name(int term);
 
 // Initial conditions of one episode, drawn by the env or given by the caller (evaluation).
@@ -115,8 +126,16 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   // Measure (sensor noise) and scale the observation of the kBlock envs of block `b`, as rows
   // obs_dim x kBlock (structure of arrays) in `out`.
   void observe_block(int b, float* out) const;
-  // One step of blocks [b0, b1): actions -> physics -> task -> rare scalar pass -> observations.
+  // One step of blocks [b0, b1): the phases below in order, block by block.
   void step_blocks_range(int b0, int b1, const float* actions, Scratch& s);
+  // Phase 1 (§6): non-finite actions -> 0, out of range -> clipped (both counted), the normalised
+  // actions kept for r_adot, and the propeller commands n_cmd written into the state.
+  void sanitize_actions_block(int b, const float* actions, Scratch& s);
+  // Phase 3 (§7, §8): errors, reward terms, returns and the provisional outcome of every lane on the
+  // true state; flags the lanes that ended or lie near a success threshold. Nonzero if any did.
+  std::int32_t task_block(int b, Scratch& s);
+  // Last phase: outcome, terminated and truncated of the block's envs.
+  void publish_block(int b, const Scratch& s);
   void finish_block_scalar(int b, Scratch& s);  // near-boundary outcomes, episode ends, autoreset
   void write_rows(const float* soa, int b, std::uint32_t lanes, float* dst) const;
   // Visits every member that save_state/load_state carry (docking_env_snapshot.cpp).

@@ -37,6 +37,14 @@ struct StepOptions {
   int substeps = 1;                // each of h / substeps, same command
   PropellerModel propeller = PropellerModel::lag;
 };
+// The step of a task's [sim] table.
+inline StepOptions step_options(const SimConfig& sim) {
+  StepOptions o;
+  o.h = sim.h;
+  o.substeps = sim.substeps;
+  o.propeller = sim.propeller;
+  return o;
+}
 
 // Advance blocks [block_begin, block_end) of the batch by one step of opts.h, using the commands in
 // state.n_cmd. Thread-free: callers parallelise over blocks. Sets state.nonfinite per vessel.
