@@ -1,4 +1,4 @@
-// otter_bench: the headline throughput figures in one command (issue 6).
+// otter_bench: the headline throughput figures in one command.
 //
 //   otter_bench --summary
 //

@@ -1,5 +1,5 @@
 // The batched docking env: determinism, seeding, autoreset/truncation, reward terms, success
-// boundaries, reset distributions, currents, sensor noise and bad input (issue 3).
+// boundaries, reset distributions, currents, sensor noise and bad input.
 #include <gtest/gtest.h>
 
 #include <cmath>

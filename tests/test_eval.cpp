@@ -1,4 +1,4 @@
-// Evaluation (issue 5): metrics on hand-made trajectories with known answers, the Wilson interval
+// Evaluation: metrics on hand-made trajectories with known answers, the Wilson interval
 // against textbook values, the scenario parser's errors, the suites' episodes, and end-to-end runs
 // of small suites with the scripted baseline that check the output files and their contents.
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// otter_eval: evaluate a docking policy on the suites of docs/docking-task.md §10 (issue 5).
+// otter_eval: evaluate a docking policy on the suites of docs/docking-task.md §10.
 //
 //   otter_eval --policy CKPT|scripted (--suite NAME | --scenarios FILE.csv)
 //              [--current-speed V --current-dir-deg B] [--episodes N] [--seed S]

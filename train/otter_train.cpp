@@ -1,4 +1,4 @@
-// otter_train: train a docking controller with PPO (issue 4).
+// otter_train: train a docking controller with PPO.
 //
 //   otter_train --envs 4096                      # case 3, measured current, project defaults
 //   otter_train --config configs/case2.toml --set ppo.lr=1e-4 --minutes 30 --seed 3

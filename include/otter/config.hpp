@@ -5,7 +5,7 @@
 // model) and the learner. Files are TOML (configs/*.toml) and are read strictly: an unknown key, a
 // wrong type or an invalid value is an error that names the key and its line. Keys that a file
 // leaves out keep the defaults below: the project's case 3 with measured current, the same as
-// configs/case3_dvl.toml (the thesis's numbers but for the three choices of docs/training.md).
+// configs/case3_dvl.toml (the thesis's numbers but for the four choices of docs/training.md).
 //
 // Angles in files are in degrees (keys end in _deg); the structs keep the same units as the file
 // so a resolved config round-trips exactly. Conversions to radians happen where they are used.

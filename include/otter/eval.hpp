@@ -1,4 +1,4 @@
-// Evaluation of docking policies (issue 5, docs/docking-task.md §10): the suites, a scenario-file
+// Evaluation of docking policies (docs/docking-task.md §10): the suites, a scenario-file
 // parser, a batched runner over DockingEnv that records per-step trajectories, per-episode
 // metrics, a summary with a Wilson interval, and the writers of summary.json, episodes.csv and
 // trajectories/ep_XXXX.csv. No LibTorch here: a policy is anything implementing `Policy`
@@ -151,9 +151,11 @@ class Policy {
   virtual int obs_dim() const { return -1; }
 };
 
-// A scripted reference controller: line-of-sight guidance onto the line y = y_d approached from
-// the north (psi_d = 180 deg, lookahead 2.5 m), a crab angle against a measured current (x2
-// observations only; limited to 35 deg), and surge/yaw feedback with a steady-thrust feed-forward.
+// A scripted reference controller: two legs of line-of-sight guidance, first to an approach point
+// 3.5 m up the line into the dock (the ground track of a 0.12 m/s final approach in the measured
+// current, x2 observations only; pulled inside the area), then along that line (lookahead 1.5 m),
+// heading kept within 40 deg of psi_d inside 3.5 m of the dock; surge/yaw feedback with a
+// steady-thrust feed-forward.
 // Desired surge 1.0 m/s far out, ramping to 0.12 m/s between e_d = 4.5 and 2.5 m. Decodes the
 // scaled observation with the task's constants; deterministic.
 class ScriptedPolicy final : public Policy {

@@ -1,4 +1,4 @@
-// otter_eval with checkpoints (issue 5): the checkpoint-backed evaluation policy against the
+// otter_eval with checkpoints: the checkpoint-backed evaluation policy against the
 // trainer's own actor, deterministic and stochastic runs of the CLI, its errors, and an end-to-end
 // run of every shipped policy (models/*.pt; skipped while there is none).
 #include <gtest/gtest.h>
