@@ -66,7 +66,7 @@ target_compile_definitions(otter_options INTERFACE OTTER_SHARED_DIR="${OTTER_SHA
                            OTTER_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
 
 # ---- Core simulation library (no LibTorch) ---------------------------------------------------
-file(GLOB OTTER_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+file(GLOB OTTER_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp ${CMAKE_CURRENT_SOURCE_DIR}/src/eval/*.cpp)
 add_library(otter_core STATIC ${OTTER_CORE_SOURCES})
 target_include_directories(otter_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(otter_core PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX PkgConfig::TOMLPP
