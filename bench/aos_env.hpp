@@ -45,7 +45,6 @@
 
 #include "aos_baseline.hpp"
 #include "otter/config.hpp"
-#include "otter/docking_env.hpp"  // EpisodeInit
 #include "otter/docking_task.hpp"
 #include "otter/dynamics.hpp"
 #include "otter/model.hpp"
@@ -248,21 +247,7 @@ class AosDockingEnv {
     if (has_fixed_init_[i]) {
       in = fixed_init_[i];
     } else {
-      const rng::Stream s = rng::Stream::make(seed_, static_cast<std::uint64_t>(i), e.episode, rng::kInit);
-      const InitConfig& c = cfg_.init;
-      in.x0 = s.uniform(0, c.x0_min, c.x0_max);
-      in.y0 = s.uniform(1, c.y0_min, c.y0_max);
-      const double span = task::deg2rad(c.psi0_span_deg);
-      const task::Range psi0 = task::psi0_range(tc_.psi_d, span, c.psi0_by_side, in.y0);
-      in.psi0 = s.uniform(2, psi0.lo, psi0.hi);
-      in.u0 = s.uniform(3, c.u0_min, c.u0_max);
-      if (cfg_.current.enabled) {
-        in.V_c = s.uniform(4, cfg_.current.speed_min, cfg_.current.speed_max);
-        in.beta_c = task::deg2rad(s.uniform(5, cfg_.current.dir_min_deg, cfg_.current.dir_max_deg));
-      } else {
-        in.V_c = 0.0;
-        in.beta_c = task::deg2rad(cfg_.obs.current_dir_center_deg);
-      }
+      in = task::draw_init(tc_, rng::Stream::make(seed_, static_cast<std::uint64_t>(i), e.episode, rng::kInit));
     }
     VesselT<float> v;
     v.eta[0] = static_cast<float>(in.x0);

@@ -18,22 +18,22 @@ inline TaskConfig case3_config() { return TaskConfig{}; }
 
 inline StepOptions step_options(const TaskConfig& c) { return otter::step_options(c.sim); }
 
-// Vessel i's initial state drawn as the env does (§2, §3), at the hydrostatic equilibrium.
+// Vessel i's initial state drawn as the env does (task::draw_init, §2, §3, episode 0), at the
+// hydrostatic equilibrium.
 inline VesselState initial_state(const TaskConfig& c, const Equilibrium& eq, std::uint64_t seed, int i,
                                  double& V_c, double& beta_c) {
-  const rng::Stream s = rng::Stream::make(seed, static_cast<std::uint64_t>(i), 0, rng::kInit);
+  const EpisodeInit in = task::draw_init(task::TaskConstants::from(c),
+                                         rng::Stream::make(seed, static_cast<std::uint64_t>(i), 0, rng::kInit));
   VesselState v;
-  v.eta[0] = s.uniform(0, c.init.x0_min, c.init.x0_max);
-  v.eta[1] = s.uniform(1, c.init.y0_min, c.init.y0_max);
+  v.eta[0] = in.x0;
+  v.eta[1] = in.y0;
   v.eta[2] = eq.z;
   v.eta[3] = eq.phi;
   v.eta[4] = eq.theta;
-  const double psi_d = task::deg2rad(c.world.psi_d_deg), span = task::deg2rad(c.init.psi0_span_deg);
-  const task::Range psi0 = task::psi0_range(psi_d, span, c.init.psi0_by_side, v.eta[1]);
-  v.eta[5] = s.uniform(2, psi0.lo, psi0.hi);
-  v.nu[0] = s.uniform(3, c.init.u0_min, c.init.u0_max);
-  V_c = s.uniform(4, c.current.speed_min, c.current.speed_max);
-  beta_c = task::deg2rad(s.uniform(5, c.current.dir_min_deg, c.current.dir_max_deg));
+  v.eta[5] = in.psi0;
+  v.nu[0] = in.u0;
+  V_c = in.V_c;
+  beta_c = in.beta_c;
   return v;
 }
 

@@ -47,8 +47,6 @@ const char* reward_term_name(int term) {
 }
 
 namespace {
-// Draw indices within an episode's init stream.
-enum InitDraw : std::uint64_t { kX0 = 0, kY0, kPsi0, kU0, kVc, kBeta };
 // Sensor noise: 4 draws per observation, each giving two normals (x, y), (psi, u), (v, r),
 // (V_c, beta_c); draw counter = kDrawsPerObs * n + k for the observation at step n.
 constexpr std::uint64_t kDrawsPerObs = 4;
@@ -268,23 +266,8 @@ void DockingEnv::begin_episode(int i) {
   if (has_fixed_init_[i]) {
     in = fixed_init_[i];
   } else {
-    // §2 initial state, §3 current: uniform, from env i's init stream for this episode.
-    const rng::Stream s = rng::Stream::make(seed_, static_cast<std::uint64_t>(i), episode_[i], rng::kInit);
-    const InitConfig& c = cfg_.init;
-    in.x0 = s.uniform(kX0, c.x0_min, c.x0_max);
-    in.y0 = s.uniform(kY0, c.y0_min, c.y0_max);
-    const double span = task::deg2rad(c.psi0_span_deg);
-    const task::Range psi0 = task::psi0_range(tc_.psi_d, span, c.psi0_by_side, in.y0);
-    in.psi0 = s.uniform(kPsi0, psi0.lo, psi0.hi);
-    in.u0 = s.uniform(kU0, c.u0_min, c.u0_max);
-    if (cfg_.current.enabled) {
-      in.V_c = s.uniform(kVc, cfg_.current.speed_min, cfg_.current.speed_max);
-      in.beta_c = task::deg2rad(s.uniform(kBeta, cfg_.current.dir_min_deg, cfg_.current.dir_max_deg));
-    } else {
-      in.V_c = 0.0;
-      // No current: its direction is meaningless; observe the centre of the scaled range.
-      in.beta_c = task::deg2rad(cfg_.obs.current_dir_center_deg);
-    }
+    // §2 initial state, §3 current: from env i's init stream for this episode.
+    in = task::draw_init(tc_, rng::Stream::make(seed_, static_cast<std::uint64_t>(i), episode_[i], rng::kInit));
   }
   // Start at the hydrostatic equilibrium in heave, roll and pitch (§1), moving at u0.
   VesselState v;

@@ -1,12 +1,15 @@
-// The docking task's pure functions (include/otter/docking_task.hpp): the psi0 range of §2 and the
-// time base of the shaping terms (reward.time_base_s).
+// The docking task's pure functions (include/otter/docking_task.hpp): the start draws and psi0
+// range of §2, the time base of the shaping terms (reward.time_base_s), the speed limit r_over and
+// the observation decoding.
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstring>
 
 #include "otter/config.hpp"
+#include "otter/docking_env.hpp"
 #include "otter/docking_task.hpp"
+#include "otter/rng.hpp"
 
 using namespace otter;
 
@@ -91,4 +94,63 @@ TEST(SpeedLimit, CostsOnlyAboveTheLimit) {
   c.reward.C_over = 0.0;
   const task::TaskConstants off = task::TaskConstants::from(c);
   EXPECT_EQ(task::shaping(off, e, e.e_d + 0.01, 3.0, 10, 0.0).over, 0.0);
+}
+
+// decode_observation() undoes observation() (x2 and x1) up to float rounding of the scaled row.
+TEST(Observation, DecodeInvertsTheScaling) {
+  for (bool measured : {true, false}) {
+    TaskConfig c;
+    c.obs.measured_current = measured;
+    const task::TaskConstants t = task::TaskConstants::from(c);
+    float row[10] = {};
+    task::observation(t, 4.0, -1.5, 3.0, 0.9, -0.05, 0.1, 0.35, 2.5, 120, row);
+    const task::Measured m = task::decode_observation(t, row);
+    EXPECT_NEAR(m.x_t, 4.0, 1e-6);
+    EXPECT_NEAR(m.y_t, -1.5, 1e-6);
+    EXPECT_NEAR(m.e_d, std::hypot(4.0, 1.5), 1e-6);
+    EXPECT_NEAR(m.e_psi, task::ssa(t.psi_d - 3.0), 1e-6);
+    EXPECT_NEAR(m.u, 0.9, 1e-6);
+    EXPECT_NEAR(m.v, -0.05, 1e-6);
+    EXPECT_NEAR(m.r, 0.1, 1e-6);
+    EXPECT_NEAR(m.V_c, measured ? 0.35 : 0.0, 1e-6);
+    EXPECT_NEAR(m.beta_c, measured ? 2.5 : 0.0, 1e-6);
+  }
+}
+
+// draw_init(): every draw inside its range, psi0 by side when asked, no current when disabled; and
+// it is what the env starts its episodes from.
+TEST(DrawInit, DrawsInsideTheRangesAndIsWhatTheEnvUses) {
+  TaskConfig c;
+  c.init.psi0_by_side = true;
+  const task::TaskConstants t = task::TaskConstants::from(c);
+  for (std::uint64_t e = 0; e < 2000; ++e) {
+    const EpisodeInit in = task::draw_init(t, rng::Stream::make(3, e, 0, rng::kInit));
+    EXPECT_GE(in.x0, 5.0);
+    EXPECT_LE(in.x0, 9.5);
+    EXPECT_GE(in.y0, -4.0);
+    EXPECT_LE(in.y0, 4.0);
+    const double lo = in.y0 < 0 ? task::deg2rad(150) : task::deg2rad(180);
+    EXPECT_GE(in.psi0, lo - 1e-12);
+    EXPECT_LE(in.psi0, lo + task::deg2rad(30) + 1e-12);
+    EXPECT_GE(in.u0, 0.8);
+    EXPECT_LE(in.u0, 1.2);
+    EXPECT_GE(in.V_c, 0.0);
+    EXPECT_LE(in.V_c, 0.5);
+    EXPECT_GE(in.beta_c, task::deg2rad(120) - 1e-12);
+    EXPECT_LE(in.beta_c, task::deg2rad(240) + 1e-12);
+  }
+  c.current.enabled = false;
+  const task::TaskConstants still = task::TaskConstants::from(c);
+  const EpisodeInit calm = task::draw_init(still, rng::Stream::make(3, 0, 0, rng::kInit));
+  EXPECT_EQ(calm.V_c, 0.0);
+  EXPECT_EQ(calm.beta_c, task::deg2rad(c.obs.current_dir_center_deg));
+
+  DockingEnv env(c, 20, 11, 1);
+  env.reset(11);
+  for (int i = 0; i < 20; ++i) {
+    const EpisodeInit want = task::draw_init(still, rng::Stream::make(11, static_cast<std::uint64_t>(i), 0, rng::kInit));
+    EXPECT_EQ(env.episode_init(i).x0, want.x0);
+    EXPECT_EQ(env.episode_init(i).psi0, want.psi0);
+    EXPECT_EQ(env.episode_init(i).u0, want.u0);
+  }
 }

@@ -50,15 +50,6 @@ enum RewardTerm : int {
 };
 const char* reward_term_name(int term);
 
-// Initial conditions of one episode, drawn by the env or given by the caller (evaluation).
-struct EpisodeInit {
-  double x0 = 9.0, y0 = 0.0;   // [m]
-  double psi0 = 3.14159265358979323846;  // [rad]
-  double u0 = 1.0;             // [m/s]
-  double V_c = 0.0;            // current speed [m/s]
-  double beta_c = 0.0;         // direction the current flows towards [rad]
-};
-
 class DockingEnv final : public VecEnv, public EnvSnapshot {
  public:
   // threads: OpenMP threads for step() (0 = all cores); a batch uses at most one thread per 128

@@ -16,7 +16,21 @@
 #include <limits>
 
 #include "otter/config.hpp"
+#include "otter/rng.hpp"
 #include "otter/simd_math.hpp"
+
+namespace otter {
+
+// Initial conditions of one episode (§2, §3), drawn by draw_init() or given by the caller.
+struct EpisodeInit {
+  double x0 = 9.0, y0 = 0.0;   // [m]
+  double psi0 = 3.14159265358979323846;  // [rad]
+  double u0 = 1.0;             // [m/s]
+  double V_c = 0.0;            // current speed [m/s]
+  double beta_c = 0.0;         // direction the current flows towards [rad]
+};
+
+}  // namespace otter
 
 namespace otter::task {
 
@@ -44,6 +58,12 @@ struct TaskConstants {
   // observation
   bool measured_current;
   double inv_pos, inv_u, inv_v, inv_r, inv_e_d, inv_Vc, beta_center, inv_beta;
+  double pos_scale, u_scale, v_scale, r_scale, Vc_scale, beta_scale;  // [m], [m/s], [rad/s], [rad]
+  // start draws (§2, §3): positions [m], psi0_span [rad], speeds [m/s]; the current's direction
+  // range stays in degrees, as it is drawn, and beta_none [rad] is observed when there is none
+  double x0_min, x0_max, y0_min, y0_max, psi0_span, u0_min, u0_max;
+  bool psi0_by_side, current_enabled;
+  double Vc_min, Vc_max, beta_min_deg, beta_max_deg, beta_none;
 
   static TaskConstants from(const TaskConfig& c);
   int obs_dim() const { return measured_current ? 10 : 8; }
@@ -86,6 +106,21 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.inv_Vc = 1.0 / o.current_speed_scale;
   t.beta_center = deg2rad(o.current_dir_center_deg);
   t.inv_beta = 1.0 / deg2rad(o.current_dir_scale_deg);
+  t.pos_scale = o.pos_scale;
+  t.u_scale = o.u_scale;
+  t.v_scale = o.v_scale;
+  t.r_scale = o.r_scale;
+  t.Vc_scale = o.current_speed_scale;
+  t.beta_scale = deg2rad(o.current_dir_scale_deg);
+  const InitConfig& in = c.init;
+  t.x0_min = in.x0_min; t.x0_max = in.x0_max; t.y0_min = in.y0_min; t.y0_max = in.y0_max;
+  t.psi0_span = deg2rad(in.psi0_span_deg);
+  t.u0_min = in.u0_min; t.u0_max = in.u0_max;
+  t.psi0_by_side = in.psi0_by_side;
+  t.current_enabled = c.current.enabled;
+  t.Vc_min = c.current.speed_min; t.Vc_max = c.current.speed_max;
+  t.beta_min_deg = c.current.dir_min_deg; t.beta_max_deg = c.current.dir_max_deg;
+  t.beta_none = deg2rad(o.current_dir_center_deg);
   return t;
 }
 
@@ -98,6 +133,27 @@ struct Range {
 inline Range psi0_range(double psi_d, double span, bool by_side, double y0) {
   if (!by_side) return {psi_d - span, psi_d + span};
   return y0 < 0 ? Range{psi_d - span, psi_d} : Range{psi_d, psi_d + span};
+}
+
+// The draws of one episode's start from its init stream `s` (§2, §3): uniform x0, y0, psi0 (range by
+// psi0_range), u0 and, with a current, V_c and beta_c (drawn in degrees). Without a current, V_c = 0
+// and beta_c is the centre of the observed direction range, so the observation reads 0 there.
+enum InitDraw : std::uint64_t { kDrawX0 = 0, kDrawY0, kDrawPsi0, kDrawU0, kDrawVc, kDrawBeta };
+inline EpisodeInit draw_init(const TaskConstants& t, const rng::Stream& s) {
+  EpisodeInit in;
+  in.x0 = s.uniform(kDrawX0, t.x0_min, t.x0_max);
+  in.y0 = s.uniform(kDrawY0, t.y0_min, t.y0_max);
+  const Range psi0 = psi0_range(t.psi_d, t.psi0_span, t.psi0_by_side, in.y0);
+  in.psi0 = s.uniform(kDrawPsi0, psi0.lo, psi0.hi);
+  in.u0 = s.uniform(kDrawU0, t.u0_min, t.u0_max);
+  if (t.current_enabled) {
+    in.V_c = s.uniform(kDrawVc, t.Vc_min, t.Vc_max);
+    in.beta_c = deg2rad(s.uniform(kDrawBeta, t.beta_min_deg, t.beta_max_deg));
+  } else {
+    in.V_c = 0.0;
+    in.beta_c = t.beta_none;
+  }
+  return in;
 }
 
 // Distance and heading errors of a pose: x~ = x - x_d, e_d = |(x~, y~)|, e_psi = ssa(psi_d - psi).
@@ -171,6 +227,27 @@ inline void observation(const TaskConstants& t, double x_m, double y_m, double p
     out[8] = static_cast<F>(Vc_m * t.inv_Vc);
     out[9] = static_cast<F>((beta_m - t.beta_center) * t.inv_beta);
   }
+}
+
+// What an observation row says, unscaled (the inverse of observation() up to rounding): the
+// measured position relative to the dock x~, y~ [m] and its distance e_d, e_psi [rad], u, v [m/s],
+// r [rad/s], and with x2 the measured current V_c [m/s], beta_c [rad] (else 0).
+struct Measured {
+  double x_t, y_t, e_d, e_psi, u, v, r, V_c, beta_c;
+};
+template <class F>
+inline Measured decode_observation(const TaskConstants& t, const F* o) {
+  Measured m;
+  m.x_t = o[0] * t.pos_scale;
+  m.y_t = o[1] * t.pos_scale;
+  m.e_d = std::sqrt(m.x_t * m.x_t + m.y_t * m.y_t);
+  m.e_psi = o[2] * kPi;
+  m.u = o[3] * t.u_scale;
+  m.v = o[4] * t.v_scale;
+  m.r = o[5] * t.r_scale;
+  m.V_c = t.measured_current ? o[8] * t.Vc_scale : 0.0;
+  m.beta_c = t.measured_current ? o[9] * t.beta_scale + t.beta_center : 0.0;
+  return m;
 }
 
 // ---- Float lane forms (batched env) --------------------------------------------------------

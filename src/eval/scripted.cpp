@@ -12,7 +12,7 @@ namespace otter::eval {
 using namespace detail;
 
 ScriptedPolicy::ScriptedPolicy(const TaskConfig& cfg)
-    : tc_(task::TaskConstants::from(cfg)), oc_(cfg.obs), obs_dim_(tc_.obs_dim()) {
+    : tc_(task::TaskConstants::from(cfg)), obs_dim_(tc_.obs_dim()) {
   const OtterModel model = make_model();
   D11_ = model.D_diag(0);
   k_pos_ = model.p.k_pos;
@@ -34,19 +34,13 @@ void ScriptedPolicy::act(const float* obs, int n, float* actions, const std::uin
   const double psi_d = tc_.psi_d;
   const double hd_n = std::cos(psi_d), hd_e = std::sin(psi_d);
   for (int k = 0; k < n; ++k) {
-    const float* o = obs + static_cast<std::size_t>(k) * obs_dim_;
-    const double px = o[0] * oc_.pos_scale, py = o[1] * oc_.pos_scale;
-    const double e_psi = o[2] * kPi;
-    const double u = o[3] * oc_.u_scale;
-    const double r = o[5] * oc_.r_scale;
-    const double e_d = std::sqrt(px * px + py * py);
+    const task::Measured m = task::decode_observation(tc_, obs + static_cast<std::size_t>(k) * obs_dim_);
+    const double px = m.x_t, py = m.y_t, e_psi = m.e_psi, u = m.u, r = m.r, e_d = m.e_d;
     const double psi = psi_d - e_psi;
-    double cn = 0, ce = 0;  // measured current (NED) [m/s]
+    double cn = 0, ce = 0;  // measured current (NED) [m/s]; 0 unless observed (x2)
     if (tc_.measured_current) {
-      const double Vc = o[8] * oc_.current_speed_scale;
-      const double beta = o[9] * rad(oc_.current_dir_scale_deg) + tc_.beta_center;
-      cn = Vc * std::cos(beta);
-      ce = Vc * std::sin(beta);
+      cn = m.V_c * std::cos(m.beta_c);
+      ce = m.V_c * std::sin(m.beta_c);
     }
     // Final approach: heading psi_d at surge kUNear over ground; the current's cross component
     // is then uncontrolled, so the ground track into the dock is g = c + (kUNear - c.h_d) h_d.

@@ -38,7 +38,6 @@ class ScriptedPolicy final : public Policy {
 
  private:
   task::TaskConstants tc_;
-  ObsConfig oc_;
   int obs_dim_;
   double D11_, k_pos_, k_neg_, n_max_, n_min_;
 };
