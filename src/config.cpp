@@ -112,6 +112,7 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(reward, e_d_near, nonneg);
   OTTER_F(reward, C_over, nonneg);
   OTTER_F(reward, u_over, nonneg);
+  OTTER_F(reward, u_only_approaching, any);
   OTTER_F(reward, dock_bonus, any);
   OTTER_F(reward, fail_penalty, any);
   OTTER_F(reward, time_base_s, nonneg);
@@ -175,9 +176,9 @@ static_assert(sizeof(InitConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(CurrentConfig) == 5 * 8, "update visit_task()");
 static_assert(sizeof(SensorConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(ObsConfig) == 9 * 8, "update visit_task()");
-static_assert(sizeof(RewardConfig) == 20 * 8, "update visit_task()");
+static_assert(sizeof(RewardConfig) == 21 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 5 * 8, "update visit_task()");
-static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 40 + 64 + 72 + 160 + 40, "update visit_task()");
+static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 40 + 64 + 72 + 168 + 40, "update visit_task()");
 static_assert(sizeof(PPOConfig) == 240, "update visit_learner()");
 static_assert(sizeof(TrainConfig) == 48, "update visit_learner()");
 #endif

@@ -171,6 +171,8 @@ TEST(ShippedConfigs, Case3DvlMatchesTheSpec) {
   // Project choice: a speed limit above the start speeds (docs/training.md); the thesis has none.
   EXPECT_EQ(r.C_over, 10.0);
   EXPECT_EQ(r.u_over, 1.2);
+  // Project choice: r_u's reward only while approaching; the thesis pays it every step.
+  EXPECT_TRUE(r.u_only_approaching);
   // §8
   EXPECT_EQ(t.dock.e_d_max, 1.0);
   EXPECT_EQ(t.dock.x_min, 0.0);
@@ -205,7 +207,7 @@ TEST(ShippedConfigs, CasesDifferExactlyWhereTheSpecSays) {
 }
 
 // configs/thesis_task.toml after a case file gives the thesis's exact task: it undoes the
-// project's four choices and nothing else.
+// project's five choices and nothing else.
 // The built-in defaults are configs/case3_dvl.toml's task.
 TEST(ShippedConfigs, BuiltInDefaultsAreCase3Dvl) {
   TaskConfig d;
@@ -222,6 +224,7 @@ TEST(ShippedConfigs, ThesisTaskOverlayRestoresTheThesisTask) {
     expected.task.reward.time_base_s = 0.0;
     expected.task.reward.dock_bonus = 300.0;
     expected.task.reward.C_over = 0.0;
+    expected.task.reward.u_only_approaching = false;
     EXPECT_EQ(thesis, expected) << name;
     EXPECT_NE(project, thesis) << name;
   }

@@ -97,6 +97,11 @@ struct RewardConfig {
   // C_over is per m/s above u_over (and per time_base_s, like the other amplitudes); 0 = off.
   double C_over = 10.0;       // [1 / (m/s)]
   double u_over = 1.2;        // [m/s], the top of the start speeds u0
+  // true: r_u's reward for the desired speed, (C_u + alpha) exp(...), is paid only while approaching
+  // (e_d falls, as r_ed and r_epsi), its offset -alpha always. The thesis pays it every step
+  // (false), which makes cruising at u_d away from the dock a stream of C_u per step that competes
+  // with a docking bonus discounted over a long approach (docs/training.md).
+  bool u_only_approaching = true;
   double dock_bonus = 850.0;  // g, paid on docking (thesis: 300; above the best shaping stream)
   double fail_penalty = -200.0;  // f, paid on out of bounds or step limit
   // 0: every shaping term is paid per control step, whatever h (the thesis). > 0: the shaping terms

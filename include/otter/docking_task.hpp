@@ -53,6 +53,7 @@ struct TaskConstants {
   // reward
   double C_ed, C_edd, K, C_epsi, C_u, C_n, C_adot, s_ed, s_epsi, s_u, alpha, beta;
   double u_d_far, u_d_near, e_d_near, C_over, u_over, dock_bonus, fail_penalty;
+  bool u_only_approaching;
   // success
   double dock_e_d_max, dock_x_min, dock_u_min, dock_u_max, dock_e_psi_max;
   // observation
@@ -89,6 +90,7 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.alpha = k * r.alpha;
   t.C_over = k * r.C_over;
   t.u_over = r.u_over;
+  t.u_only_approaching = r.u_only_approaching;
   t.beta = r.beta; t.u_d_far = r.u_d_far; t.u_d_near = r.u_d_near; t.e_d_near = r.e_d_near;
   t.dock_bonus = r.dock_bonus; t.fail_penalty = r.fail_penalty;
   t.dock_e_d_max = c.dock.e_d_max;
@@ -202,7 +204,8 @@ inline Reward shaping(const TaskConstants& t, const Errors& e, double e_d_prev, 
                 : 0.0;
   const double u_d = e.e_d >= t.e_d_near ? t.u_d_far : t.u_d_near;
   const double du = u - u_d;
-  rw.u = (t.C_u + t.alpha) * std::exp(-du * du / (2.0 * t.s_u * t.s_u)) - t.alpha;
+  const bool pay_u = approaching || !t.u_only_approaching;
+  rw.u = (pay_u ? (t.C_u + t.alpha) * std::exp(-du * du / (2.0 * t.s_u * t.s_u)) : 0.0) - t.alpha;
   rw.n = t.C_n * std::pow(static_cast<double>(step) / t.max_steps, t.beta);
   rw.adot = t.C_adot * da_sum / t.h;
   rw.over = t.C_over * std::max(0.0, std::abs(u) - t.u_over);
@@ -285,6 +288,7 @@ struct TaskConstantsF {
   // Reward.
   float C_ed, C_edd, C_epsi, C_u_plus_alpha, alpha, C_adot_inv_h, two_K;
   float inv_2s_ed2, inv_2s_epsi2, inv_2s_u2, u_d_far, u_d_near, e_d_near, half_pi, C_over, u_over;
+  std::int32_t u_always;  // 1 unless r_u's reward is paid only while approaching
   float dock_bonus, fail_penalty;
   // Success: u as exact thresholds; e_d, x~ and e_psi in float with a safety margin (near_boundary).
   float dock_e_d_max, dock_x_min, dock_u_lo, dock_u_hi, dock_e_psi_max;
@@ -319,6 +323,7 @@ struct TaskConstantsF {
     f.half_pi = F(kPi / 2);
     f.C_over = F(t.C_over);
     f.u_over = F(t.u_over);
+    f.u_always = t.u_only_approaching ? 0 : 1;
     f.dock_bonus = F(t.dock_bonus);
     f.fail_penalty = F(t.fail_penalty);
     f.dock_e_d_max = F(t.dock_e_d_max);
@@ -406,7 +411,8 @@ inline RewardF shaping_f(const TaskConstantsF& t, float e_d2, float e_d, float e
   rw.epsi = (le(e_d, t.e_d_near) & approaching) ? g_epsi : 0.0f;
   const float u_d = ge(e_d, t.e_d_near) ? t.u_d_far : t.u_d_near;
   const float du = u - u_d;
-  rw.u = t.C_u_plus_alpha * simd::exp(-(du * du) * t.inv_2s_u2) - t.alpha;
+  const float g_u = t.C_u_plus_alpha * simd::exp(-(du * du) * t.inv_2s_u2);
+  rw.u = ((approaching | (t.u_always != 0)) ? g_u : 0.0f) - t.alpha;
   rw.adot = t.C_adot_inv_h * da_sum;
   const float excess = (lt(u, 0.0f) ? -u : u) - t.u_over;
   rw.over = gt(excess, 0.0f) ? t.C_over * excess : 0.0f;
