@@ -171,8 +171,8 @@ TEST(ShippedConfigs, Case3DvlMatchesTheSpec) {
   // Project choice: a speed limit above the start speeds (docs/training.md); the thesis has none.
   EXPECT_EQ(r.C_over, 10.0);
   EXPECT_EQ(r.u_over, 1.2);
-  // Project choice: r_u's reward only while approaching; the thesis pays it every step.
-  EXPECT_TRUE(r.u_only_approaching);
+  // r_u every step, as the thesis (only case 2 pays it only while approaching).
+  EXPECT_FALSE(r.u_only_approaching);
   // §8
   EXPECT_EQ(t.dock.e_d_max, 1.0);
   EXPECT_EQ(t.dock.x_min, 0.0);
@@ -195,6 +195,7 @@ TEST(ShippedConfigs, CasesDifferExactlyWhereTheSpecSays) {
   case2.name = "case2";
   case2.current.enabled = false;
   case2.reward.C_adot = 0.0;  // row 2
+  case2.reward.u_only_approaching = true;  // project choice for case 2 (docs/training.md)
   EXPECT_EQ(load_task_config(config_path("case2.toml")), case2);
 
   TaskConfig case1 = case2;
@@ -203,6 +204,7 @@ TEST(ShippedConfigs, CasesDifferExactlyWhereTheSpecSays) {
   case1.sensors.enabled = false;
   case1.reward.C_n = 2.0;  // row 1
   case1.reward.alpha = 0.5;
+  case1.reward.u_only_approaching = false;
   EXPECT_EQ(load_task_config(config_path("case1.toml")), case1);
 }
 

@@ -237,19 +237,18 @@ TEST(DockingTask, RewardTermsMatchTheFormulas) {
   EXPECT_DOUBLE_EQ(r.n, 3.0 * std::pow(100.0 / 3000.0, 1.5));
   EXPECT_DOUBLE_EQ(r.adot, 0.02 * 0.3 / 0.05);
   EXPECT_DOUBLE_EQ(r.over, tc.C_over * std::max(0.0, u - tc.u_over));
-  // Moving away: r_ed and r_epsi vanish, and so does r_u's reward (reward.u_only_approaching);
-  // far away u_d = 1.
+  // Moving away: r_ed and r_epsi vanish, r_u is paid (the thesis); far away u_d = 1.
   const task::Reward away = task::shaping(tc, task::Errors{5, 0, 5, 0.1}, 4.9, 1.0, 1, 0);
   EXPECT_EQ(away.ed, 0.0);
   EXPECT_EQ(away.epsi, 0.0);
-  EXPECT_EQ(away.u, 0.0);
-  EXPECT_DOUBLE_EQ(task::shaping(tc, task::Errors{5, 0, 5, 0.1}, 5.1, 1.0, 1, 0).u, 2.0);  // approaching
-  // The thesis pays r_u every step; the offset alpha is paid whether approaching or not.
-  TaskConfig thesis = cfg;
-  thesis.reward.u_only_approaching = false;
-  const task::TaskConstants tt = task::TaskConstants::from(thesis);
-  EXPECT_DOUBLE_EQ(task::shaping(tt, task::Errors{5, 0, 5, 0.1}, 4.9, 1.0, 1, 0).u, 2.0);
-  TaskConfig offset = cfg;
+  EXPECT_DOUBLE_EQ(away.u, 2.0);
+  // reward.u_only_approaching: r_u's reward only while approaching, the offset alpha always.
+  TaskConfig only = cfg;
+  only.reward.u_only_approaching = true;
+  const task::TaskConstants tt = task::TaskConstants::from(only);
+  EXPECT_EQ(task::shaping(tt, task::Errors{5, 0, 5, 0.1}, 4.9, 1.0, 1, 0).u, 0.0);
+  EXPECT_DOUBLE_EQ(task::shaping(tt, task::Errors{5, 0, 5, 0.1}, 5.1, 1.0, 1, 0).u, 2.0);  // approaching
+  TaskConfig offset = only;
   offset.reward.alpha = 0.5;
   const task::TaskConstants to = task::TaskConstants::from(offset);
   EXPECT_DOUBLE_EQ(task::shaping(to, task::Errors{5, 0, 5, 0.1}, 4.9, 1.0, 1, 0).u, -0.5);

@@ -98,10 +98,11 @@ struct RewardConfig {
   double C_over = 10.0;       // [1 / (m/s)]
   double u_over = 1.2;        // [m/s], the top of the start speeds u0
   // true: r_u's reward for the desired speed, (C_u + alpha) exp(...), is paid only while approaching
-  // (e_d falls, as r_ed and r_epsi), its offset -alpha always. The thesis pays it every step
-  // (false), which makes cruising at u_d away from the dock a stream of C_u per step that competes
-  // with a docking bonus discounted over a long approach (docs/training.md).
-  bool u_only_approaching = true;
+  // (e_d falls, as r_ed and r_epsi), its offset -alpha always. false: every step (the thesis).
+  // Paid every step, cruising at u_d away from the dock is a stream of C_u per step that competes
+  // with a docking bonus discounted over a long approach; configs/case2.toml sets true, where that
+  // was measured (docs/training.md).
+  bool u_only_approaching = false;
   double dock_bonus = 850.0;  // g, paid on docking (thesis: 300; above the best shaping stream)
   double fail_penalty = -200.0;  // f, paid on out of bounds or step limit
   // 0: every shaping term is paid per control step, whatever h (the thesis). > 0: the shaping terms
