@@ -49,6 +49,7 @@ endif()
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
 find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)  # the evaluator's summary.json
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(TOMLPP REQUIRED IMPORTED_TARGET tomlplusplus)
 
@@ -70,7 +71,7 @@ file(GLOB OTTER_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*
 add_library(otter_core STATIC ${OTTER_CORE_SOURCES})
 target_include_directories(otter_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(otter_core PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX PkgConfig::TOMLPP
-                      PRIVATE otter_options)
+                      PRIVATE otter_options nlohmann_json::nlohmann_json)
 set_target_properties(otter_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 if(OTTER_VEC_REPORT)
   set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/src/dynamics.cpp PROPERTIES
@@ -123,7 +124,7 @@ if(OTTER_BUILD_TESTS)
     if(name STREQUAL "test_aos_env")  # checks the benchmark's AoS baseline (bench/aos_env.hpp)
       target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/bench)
     endif()
-    target_link_libraries(${name} PRIVATE otter_core otter_options GTest::gtest_main)
+    target_link_libraries(${name} PRIVATE otter_core otter_options GTest::gtest_main nlohmann_json::nlohmann_json)
     if(src MATCHES "/tests/rl/")
       target_link_libraries(${name} PRIVATE otter_rl)
     endif()

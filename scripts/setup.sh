@@ -5,7 +5,7 @@ set -euo pipefail
 
 PACKAGES=(
   build-essential cmake pkg-config git
-  libeigen3-dev libcli11-dev libtomlplusplus-dev
+  libeigen3-dev libcli11-dev libtomlplusplus-dev nlohmann-json3-dev
   libgtest-dev libbenchmark-dev
   libtorch-dev libopenblas0-openmp   # LibTorch with an optimised BLAS (reference BLAS is ~10x slower)
   python3 python3-matplotlib          # plots written by otter_eval (optional at run time)

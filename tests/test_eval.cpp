@@ -14,6 +14,8 @@
 #include <set>
 #include <sstream>
 
+#include <nlohmann/json.hpp>
+
 #include "otter/eval.hpp"
 #include "test_util.hpp"
 
@@ -486,15 +488,17 @@ TEST(EvalRun, ScriptedBaselineDocksThesis71AndWritesTheFiles) {
   info.config_toml = to_toml(cfg);
   info.config_name = cfg.name;
   write_outputs(dir.string(), info, suite, r);
-  const std::string js = slurp(dir / "summary.json");
-  EXPECT_NE(js.find("\"suite\": \"thesis-7.1\""), std::string::npos);
-  EXPECT_NE(js.find("\"success_rate\": 1,"), std::string::npos) << js;
-  EXPECT_NE(js.find("\"outcomes\": {\"docked\": 5, \"out_of_bounds\": 0, \"step_limit\": 0, \"diverged\": 0}"),
-            std::string::npos);
-  EXPECT_NE(js.find("\"success_wilson95\": [0.5655"), std::string::npos) << js;  // 5/5: [0.5655, 1]
-  EXPECT_NE(js.find("\"config_toml\": \"name = \\\"case1\\\""), std::string::npos);
-  EXPECT_NE(js.find("\"final_e_d\": {\"mean\": "), std::string::npos);
-  EXPECT_NE(js.find("\"policy\": \"scripted\""), std::string::npos);
+  const nlohmann::json js = nlohmann::json::parse(slurp(dir / "summary.json"));
+  EXPECT_EQ(js["suite"], "thesis-7.1");
+  EXPECT_EQ(js["success_rate"], 1.0) << js;
+  EXPECT_EQ(js["outcomes"], nlohmann::json::parse(R"({"docked": 5, "out_of_bounds": 0, "step_limit": 0, "diverged": 0})"));
+  EXPECT_NEAR(js["success_wilson95"][0].get<double>(), 0.5655, 1e-4) << js;  // 5/5: [0.5655, 1]
+  EXPECT_EQ(js["success_wilson95"][1], 1.0);
+  EXPECT_EQ(js["config_toml"], info.config_toml);  // quotes and newlines survive the round trip
+  EXPECT_EQ(js["final_e_d"]["n"], 5);
+  EXPECT_TRUE(js["final_e_d"]["mean"].is_number());
+  EXPECT_EQ(js["policy"], "scripted");
+  EXPECT_TRUE(js["policy_global_step"].is_null());
   const auto rows = read_csv(dir / "episodes.csv");
   ASSERT_EQ(rows.size(), 6u);
   const std::vector<std::string>& hdr = rows[0];

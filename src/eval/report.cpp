@@ -13,6 +13,8 @@
 #include <fstream>
 #include <string>
 
+#include <nlohmann/json.hpp>
+
 #include "util.hpp"
 
 namespace otter::eval {
@@ -26,38 +28,12 @@ std::string num(double v, const char* f = "%.10g") {
   return fmt(f, v);
 }
 
-std::string jnum(double v) {
-  if (!std::isfinite(v)) return "null";
-  return fmt("%.10g", v);
-}
+using Json = nlohmann::ordered_json;  // keys in the order written
 
-std::string jstr(const std::string& s) {
-  std::string o = "\"";
-  for (unsigned char c : s) {
-    switch (c) {
-      case '"': o += "\\\""; break;
-      case '\\': o += "\\\\"; break;
-      case '\n': o += "\\n"; break;
-      case '\r': o += "\\r"; break;
-      case '\t': o += "\\t"; break;
-      default:
-        if (c < 0x20) {
-          char b[8];
-          std::snprintf(b, sizeof b, "\\u%04x", c);
-          o += b;
-        } else {
-          o += static_cast<char>(c);
-        }
-    }
-  }
-  return o + "\"";
-}
-
-std::string jstat(const Stat& s) {
-  return "{\"mean\": " + jnum(s.mean) + ", \"median\": " + jnum(s.median) + ", \"n\": " + std::to_string(s.n) + "}";
-}
-
-std::string jinterval(const Interval& i) { return "[" + jnum(i.lo) + ", " + jnum(i.hi) + "]"; }
+// Non-finite numbers become null.
+Json jnum(double v) { return std::isfinite(v) ? Json(v) : Json(nullptr); }
+Json jstat(const Stat& s) { return Json{{"mean", jnum(s.mean)}, {"median", jnum(s.median)}, {"n", s.n}}; }
+Json jinterval(const Interval& i) { return Json::array({jnum(i.lo), jnum(i.hi)}); }
 
 double psi_deg_0_360(double psi) {
   double d = std::fmod(deg(psi), 360.0);
@@ -105,48 +81,43 @@ std::string trajectory_csv(const Trajectory& traj) {
 }
 
 std::string summary_json(const RunInfo& info, const Summary& s, const RunResult& r) {
-  std::string o = "{\n";
-  o += "  \"suite\": " + jstr(info.suite) + ",\n";
-  o += "  \"policy\": " + jstr(info.policy) + ",\n";
-  o += "  \"policy_kind\": " + jstr(info.policy_kind) + ",\n";
-  o += "  \"policy_global_step\": " + (info.policy_global_step >= 0 ? std::to_string(info.policy_global_step) : "null") + ",\n";
-  o += std::string("  \"deterministic\": ") + (info.deterministic ? "true" : "false") + ",\n";
-  o += "  \"seed\": " + std::to_string(info.seed) + ",\n";
-  o += "  \"threads\": " + std::to_string(info.threads) + ",\n";
-  o += "  \"command\": " + jstr(info.command_line) + ",\n";
-  o += "  \"config_name\": " + jstr(info.config_name) + ",\n";
-  o += "  \"episodes\": " + std::to_string(s.episodes) + ",\n";
-  o += "  \"success_rate\": " + jnum(s.success_rate) + ",\n";
-  o += "  \"success_wilson95\": " + jinterval(s.wilson) + ",\n";
-  o += "  \"outcomes\": {\"docked\": " + std::to_string(s.docked) + ", \"out_of_bounds\": " +
-       std::to_string(s.out_of_bounds) + ", \"step_limit\": " + std::to_string(s.step_limit) +
-       ", \"diverged\": " + std::to_string(s.diverged) + "},\n";
-  o += "  \"final_e_d\": " + jstat(s.final_e_d) + ",\n";
-  o += "  \"final_x\": " + jstat(s.final_x) + ",\n";
-  o += "  \"final_u\": " + jstat(s.final_u) + ",\n";
-  o += "  \"final_abs_e_psi_deg\": " + jstat(s.final_abs_e_psi_deg) + ",\n";
-  o += "  \"time_to_dock_s\": " + jstat(s.time_to_dock) + ",\n";
-  o += "  \"mean_abs_dn_dt\": " + jstat(s.mean_abs_dn_dt) + ",\n";
-  o += "  \"saturated_fraction\": " + jstat(s.saturated_fraction) + ",\n";
-  o += "  \"max_abs_u\": " + jstat(s.max_abs_u) + ",\n";
-  o += "  \"steps\": " + jstat(s.steps) + ",\n";
-  o += "  \"groups\": [\n";
-  for (std::size_t i = 0; i < s.groups.size(); ++i) {
-    const GroupSummary& g = s.groups[i];
-    o += "    {\"name\": " + jstr(g.name) + ", \"current_speed\": " + jnum(g.V_c) + ", \"current_dir_deg\": " +
-         jnum(g.beta_c_deg) + ", \"episodes\": " + std::to_string(g.episodes) + ", \"docked\": " +
-         std::to_string(g.docked) + ", \"success_rate\": " + jnum(g.success_rate) + ", \"success_wilson95\": " +
-         jinterval(g.wilson) + "}" + (i + 1 < s.groups.size() ? "," : "") + "\n";
-  }
-  o += "  ],\n";
-  o += "  \"input_counters\": {\"nonfinite_actions\": " + std::to_string(r.counters.nonfinite_actions) +
-       ", \"clipped_actions\": " + std::to_string(r.counters.clipped_actions) + ", \"diverged\": " +
-       std::to_string(r.counters.diverged) + "},\n";
-  o += "  \"env_steps\": " + std::to_string(r.env_steps) + ",\n";
-  o += "  \"wall_s\": " + jnum(r.wall_s) + ",\n";
-  o += "  \"config_toml\": " + jstr(info.config_toml) + "\n";
-  o += "}\n";
-  return o;
+  Json j;
+  j["suite"] = info.suite;
+  j["policy"] = info.policy;
+  j["policy_kind"] = info.policy_kind;
+  j["policy_global_step"] = info.policy_global_step >= 0 ? Json(info.policy_global_step) : Json(nullptr);
+  j["deterministic"] = info.deterministic;
+  j["seed"] = info.seed;
+  j["threads"] = info.threads;
+  j["command"] = info.command_line;
+  j["config_name"] = info.config_name;
+  j["episodes"] = s.episodes;
+  j["success_rate"] = jnum(s.success_rate);
+  j["success_wilson95"] = jinterval(s.wilson);
+  j["outcomes"] = Json{{"docked", s.docked}, {"out_of_bounds", s.out_of_bounds}, {"step_limit", s.step_limit},
+                       {"diverged", s.diverged}};
+  j["final_e_d"] = jstat(s.final_e_d);
+  j["final_x"] = jstat(s.final_x);
+  j["final_u"] = jstat(s.final_u);
+  j["final_abs_e_psi_deg"] = jstat(s.final_abs_e_psi_deg);
+  j["time_to_dock_s"] = jstat(s.time_to_dock);
+  j["mean_abs_dn_dt"] = jstat(s.mean_abs_dn_dt);
+  j["saturated_fraction"] = jstat(s.saturated_fraction);
+  j["max_abs_u"] = jstat(s.max_abs_u);
+  j["steps"] = jstat(s.steps);
+  Json groups = Json::array();
+  for (const GroupSummary& g : s.groups)
+    groups.push_back(Json{{"name", g.name}, {"current_speed", jnum(g.V_c)}, {"current_dir_deg", jnum(g.beta_c_deg)},
+                          {"episodes", g.episodes}, {"docked", g.docked}, {"success_rate", jnum(g.success_rate)},
+                          {"success_wilson95", jinterval(g.wilson)}});
+  j["groups"] = std::move(groups);
+  j["input_counters"] = Json{{"nonfinite_actions", r.counters.nonfinite_actions},
+                             {"clipped_actions", r.counters.clipped_actions}, {"diverged", r.counters.diverged}};
+  j["env_steps"] = r.env_steps;
+  j["wall_s"] = jnum(r.wall_s);
+  j["config_toml"] = info.config_toml;
+  // Bytes that are not UTF-8 (a command line, a path) are replaced rather than failing the run.
+  return j.dump(2, ' ', false, Json::error_handler_t::replace) + "\n";
 }
 
 void write_text_file(const std::string& path, const std::string& text) {

@@ -15,6 +15,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "otter/docking_env.hpp"
 #include "otter/eval.hpp"
 #include "test_util.hpp"
@@ -149,13 +151,15 @@ TEST(EvalCheckpoint, CliRunsACheckpointDeterministicallyAndReproducibly) {
   EXPECT_EQ(count_lines(ea), 10);
   EXPECT_EQ(ea, slurp(d / "b" / "episodes.csv"));
   EXPECT_EQ(slurp(d / "a" / "trajectories" / "ep_0004.csv"), slurp(d / "b" / "trajectories" / "ep_0004.csv"));
-  const std::string js = slurp(d / "a" / "summary.json");
-  EXPECT_NE(js.find("\"policy_kind\": \"checkpoint\""), std::string::npos);
-  EXPECT_NE(js.find("\"policy_global_step\": 512"), std::string::npos) << js;
-  EXPECT_NE(js.find("\"deterministic\": true"), std::string::npos);
-  EXPECT_NE(js.find("\"seed\": 4"), std::string::npos);
-  EXPECT_NE(js.find("\"config_name\": \"case3_dvl\""), std::string::npos);
-  EXPECT_NE(js.find("\"name\": \"Vc0.30_b150\""), std::string::npos);
+  const nlohmann::json js = nlohmann::json::parse(slurp(d / "a" / "summary.json"));
+  EXPECT_EQ(js["policy_kind"], "checkpoint");
+  EXPECT_EQ(js["policy_global_step"], 512) << js;
+  EXPECT_EQ(js["deterministic"], true);
+  EXPECT_EQ(js["seed"], 4);
+  EXPECT_EQ(js["config_name"], "case3_dvl");
+  bool group = false;
+  for (const auto& g : js["groups"]) group |= g["name"] == "Vc0.30_b150";
+  EXPECT_TRUE(group) << js["groups"];
   // Stochastic: reproducible for a seed, different from the mean actions.
   Cmd s1 = otter_eval(common + "--stochastic --out " + (d / "s1").string());
   Cmd s2 = otter_eval(common + "--stochastic --out " + (d / "s2").string());
@@ -163,7 +167,7 @@ TEST(EvalCheckpoint, CliRunsACheckpointDeterministicallyAndReproducibly) {
   ASSERT_EQ(s2.status, 0) << s2.output;
   EXPECT_EQ(slurp(d / "s1" / "trajectories" / "ep_0000.csv"), slurp(d / "s2" / "trajectories" / "ep_0000.csv"));
   EXPECT_NE(slurp(d / "s1" / "trajectories" / "ep_0000.csv"), slurp(d / "a" / "trajectories" / "ep_0000.csv"));
-  EXPECT_NE(slurp(d / "s1" / "summary.json").find("\"deterministic\": false"), std::string::npos);
+  EXPECT_EQ(nlohmann::json::parse(slurp(d / "s1" / "summary.json"))["deterministic"], false);
   // A config override that changes the observation is caught.
   Cmd bad = otter_eval("--policy " + ck + " --suite thesis-7.1 --set obs.measured_current=false --no-plots --out " +
                        (d / "bad").string());
@@ -199,9 +203,9 @@ TEST(EvalCheckpoint, CliScriptedBaselineWithPlots) {
                      "/configs/case1.toml --threads 1 --out " + d.string());
   ASSERT_EQ(r.status, 0) << r.output;
   EXPECT_NE(r.output.find("thesis-7.1: 5/5 docked"), std::string::npos) << r.output;
-  const std::string js = slurp(d / "summary.json");
-  EXPECT_NE(js.find("\"success_rate\": 1,"), std::string::npos);
-  EXPECT_NE(js.find("\"config_name\": \"case1\""), std::string::npos);
+  const nlohmann::json js = nlohmann::json::parse(slurp(d / "summary.json"));
+  EXPECT_EQ(js["success_rate"], 1.0);
+  EXPECT_EQ(js["config_name"], "case1");
   EXPECT_EQ(count_lines(slurp(d / "episodes.csv")), 6);
   const bool plots = std::system("/usr/bin/python3 -s -c 'import matplotlib' >/dev/null 2>&1") == 0;
   if (plots) {
@@ -232,10 +236,10 @@ TEST(EvalCheckpoint, ShippedPoliciesEndToEnd) {
     const fs::path d = temp_dir("shipped_" + m.stem().string());
     Cmd r = otter_eval("--policy " + m.string() + " --suite thesis-7.1 --threads 1 --out " + d.string());
     ASSERT_EQ(r.status, 0) << r.output;
-    const std::string js = slurp(d / "summary.json");
-    EXPECT_NE(js.find("\"policy_kind\": \"checkpoint\""), std::string::npos);
-    EXPECT_NE(js.find("\"episodes\": 5,"), std::string::npos);
-    EXPECT_NE(js.find("\"success_wilson95\": ["), std::string::npos);
+    const nlohmann::json js = nlohmann::json::parse(slurp(d / "summary.json"));
+    EXPECT_EQ(js["policy_kind"], "checkpoint");
+    EXPECT_EQ(js["episodes"], 5);
+    EXPECT_EQ(js["success_wilson95"].size(), 2u);
     const std::string ep = slurp(d / "episodes.csv");
     EXPECT_EQ(count_lines(ep), 6);
     for (int k = 0; k < 5; ++k) {
