@@ -234,7 +234,7 @@ class AosDockingEnv {
     float* frow = final_obs_.data() + static_cast<std::size_t>(i) * D_;
     if (out == Outcome::diverged) std::copy_n(row, D_, frow);
     else observe(i, frow);
-    ended.push_back(EpisodeStats{i, e.episode, e.ret, e.steps, out});
+    ended.push_back(EpisodeStats{i, e.episode, e.ret, e.steps, out == Outcome::docked, static_cast<std::uint8_t>(out)});
     ++e.episode;
     begin_episode(i);
     observe(i, row);

@@ -20,10 +20,9 @@ inline StepOptions step_options(const TaskConfig& c) { return otter::step_option
 
 // Vessel i's initial state drawn as the env does (task::draw_init, §2, §3, episode 0), at the
 // hydrostatic equilibrium.
-inline VesselState initial_state(const TaskConfig& c, const Equilibrium& eq, std::uint64_t seed, int i,
+inline VesselState initial_state(const task::TaskConstants& tc, const Equilibrium& eq, std::uint64_t seed, int i,
                                  double& V_c, double& beta_c) {
-  const EpisodeInit in = task::draw_init(task::TaskConstants::from(c),
-                                         rng::Stream::make(seed, static_cast<std::uint64_t>(i), 0, rng::kInit));
+  const EpisodeInit in = task::draw_init(tc, rng::Stream::make(seed, static_cast<std::uint64_t>(i), 0, rng::kInit));
   VesselState v;
   v.eta[0] = in.x0;
   v.eta[1] = in.y0;
@@ -40,9 +39,10 @@ inline VesselState initial_state(const TaskConfig& c, const Equilibrium& eq, std
 template <class T>
 void init_fleet(BatchState<T>& st, const TaskConfig& c, const OtterModel& md, std::uint64_t seed) {
   const Equilibrium eq = hydrostatic_equilibrium(md);
+  const task::TaskConstants tc = task::TaskConstants::from(c);  // derived once for the fleet
   for (int i = 0; i < st.size(); ++i) {
     double V_c, beta_c;
-    st.set_vessel(i, initial_state(c, eq, seed, i, V_c, beta_c));
+    st.set_vessel(i, initial_state(tc, eq, seed, i, V_c, beta_c));
     st.set_current(i, V_c, beta_c);
   }
 }

@@ -42,7 +42,7 @@ class NullEnv final : public VecEnv {
     fin_.clear();
     for (int i = 0; i < kEnvs; ++i) {
       tr_[i] = (i * 7 + t_) % 3000 == 0;
-      if (tr_[i]) fin_.push_back({i, 0, 0.0, 3000, Outcome::step_limit});
+      if (tr_[i]) fin_.push_back({i, 0, 0.0, 3000, false, 0});
     }
   }
   const float* obs() const override { return obs_.data(); }

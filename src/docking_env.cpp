@@ -514,7 +514,7 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
     if (!(ended >> l & 1u)) continue;
     const int i = base + l;
     if (s.out[l] != kOutDiverged) std::copy_n(obs_.data() + i * D, D, final_obs_.data() + i * D);
-    ended_[i] = EpisodeStats{i, episode_[i], ret_[i], steps_[i], static_cast<Outcome>(s.out[l])};
+    ended_[i] = EpisodeStats{i, episode_[i], ret_[i], steps_[i], s.out[l] == kOutDocked, static_cast<std::uint8_t>(s.out[l])};
     final_state_[i] = state_.vessel(i);
     final_command_[i] = {state_.n_cmd[0][i], state_.n_cmd[1][i]};
     s.ended->push_back(i);

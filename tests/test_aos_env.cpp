@@ -114,12 +114,12 @@ TEST(AosEnv, SameTaskAsDockingEnvNoNoise) {
       d.flag_mismatch += dk.flag_mismatch;
       if (end_soa < 0 && !soa.finished().empty()) {
         end_soa = soa.finished()[0].length;
-        out_soa = soa.finished()[0].outcome;
+        out_soa = outcome_of(soa.finished()[0]);
         ret_soa = soa.finished()[0].ret;
       }
       if (end_aos < 0 && !aos.finished().empty()) {
         end_aos = aos.finished()[0].length;
-        out_aos = aos.finished()[0].outcome;
+        out_aos = outcome_of(aos.finished()[0]);
         ret_aos = aos.finished()[0].ret;
       }
     }

@@ -157,7 +157,8 @@ TEST(DockingEnv, TruncationAfterExactlyMaxStepsWithFinalObservation) {
     const EpisodeStats& s = env.finished()[i];
     EXPECT_EQ(s.env, i);
     EXPECT_EQ(s.length, 40);
-    EXPECT_EQ(s.outcome, Outcome::step_limit);
+    EXPECT_EQ(outcome_of(s), Outcome::step_limit);
+    EXPECT_FALSE(s.success);
     EXPECT_EQ(env.outcome()[i], static_cast<std::uint8_t>(Outcome::step_limit));
     // final_obs: last step of the old episode (n = n_max -> +1); obs: first of the new one (-1).
     EXPECT_FLOAT_EQ(env.final_obs()[i * d + 7], 1.f);
@@ -308,7 +309,8 @@ TEST(DockingEnv, DockingEpisodeEndsDockedWithBonus) {
   EXPECT_EQ(env.outcome()[0], static_cast<std::uint8_t>(Outcome::docked));
   EXPECT_FLOAT_EQ(env.reward_term(kRewTerminal)[0], static_cast<float>(cfg.reward.dock_bonus));
   ASSERT_FALSE(env.finished().empty());
-  EXPECT_EQ(env.finished()[0].outcome, Outcome::docked);
+  EXPECT_EQ(outcome_of(env.finished()[0]), Outcome::docked);
+  EXPECT_TRUE(env.finished()[0].success);
   EXPECT_EQ(env.finished()[0].length, 1);
 }
 
@@ -501,7 +503,7 @@ TEST(DockingEnv, DivergedVesselIsResetAndOthersUntouched) {
   EXPECT_TRUE(std::isfinite(env.reward()[17]));
   for (int j = 0; j < env.obs_dim(); ++j) EXPECT_TRUE(std::isfinite(env.obs()[17 * env.obs_dim() + j]));
   bool found = false;
-  for (const auto& s : env.finished()) found |= (s.env == 17 && s.outcome == Outcome::diverged);
+  for (const auto& s : env.finished()) found |= (s.env == 17 && outcome_of(s) == Outcome::diverged && !s.success);
   EXPECT_TRUE(found);
   // Every other env is bitwise what it would have been.
   for (int i = 0; i < n; ++i) {

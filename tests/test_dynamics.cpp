@@ -16,6 +16,7 @@
 #include "otter/batch_state.hpp"
 #include "otter/dynamics.hpp"
 #include "otter/model.hpp"
+#include "otter/rng.hpp"
 
 namespace {
 
@@ -32,12 +33,7 @@ const otter::OtterModel& model() {
 }
 
 // Counter-based uniform numbers in [lo, hi): the same for (seed, a, b) wherever a vessel sits.
-std::uint64_t splitmix64(std::uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
+using otter::rng::splitmix64;
 double urand(std::uint64_t seed, std::uint64_t a, std::uint64_t b, double lo, double hi) {
   const std::uint64_t h = splitmix64(splitmix64(splitmix64(seed) ^ a) ^ (b * 0x632BE59BD9B4E019ull));
   return lo + (hi - lo) * (static_cast<double>(h >> 11) * 0x1.0p-53);

@@ -42,6 +42,7 @@
 #include "otter/config.hpp"
 #include "otter/docking_env.hpp"
 #include "otter_rl/checkpoint.hpp"
+#include "otter_rl/eval_policy.hpp"
 #include "otter_rl/threads.hpp"
 #include "otter_rl/trainer.hpp"
 

@@ -134,13 +134,13 @@ struct TaskConfig {
 
 // [ppo]: the learner (train/). Defaults are the project's, chosen by measurement.
 struct PPOConfig {
-  std::vector<int> actor_hidden{64, 64};
-  std::vector<int> critic_hidden{64, 64};
+  std::vector<int> actor_hidden{64, 64};   // hidden layer widths of the policy MLP (mean of the Gaussian)
+  std::vector<int> critic_hidden{64, 64};  // hidden layer widths of the value MLP (a separate network)
   std::string activation = "tanh";     // "tanh" or "relu"
   double log_std_init = -0.5;          // initial log of the action noise std (per time_base_s, below)
-  double lr = 3e-4;
-  bool anneal_lr = true;
-  double adam_eps = 1e-5;
+  double lr = 3e-4;                    // Adam learning rate at the start of the run
+  bool anneal_lr = true;               // anneal lr linearly to 0 over the budget (train.total_steps / minutes)
+  double adam_eps = 1e-5;              // Adam epsilon (CleanRL's 1e-5, not PyTorch's 1e-8)
   // Discount per 0.05 s (time_base_s, below): the thesis's 0.99. With 0.995 the case-2 agent farmed
   // the shaping near the dock (docs/training.md).
   double gamma = 0.99;
@@ -152,36 +152,36 @@ struct PPOConfig {
   // noise moves the vessel as much per second (its integral over a second has the same variance).
   double time_base_s = 0.05;            // [s] (the cases' 20 Hz; 0 = per step)
   int steps_per_env = 64;               // rollout length per iteration
-  int epochs = 4;
+  int epochs = 4;                       // passes over each rollout in the update
   // 16 minibatches of 16384 samples: in wall time, 4 x 16 reached 90 % held-out success about twice
   // as fast as 4 x 4 at the same ~320 k steps/s (tools/learning_curves.sh, docs/performance.md).
-  int minibatches = 16;
-  double clip_coef = 0.2;
-  bool clip_vloss = false;
-  double vf_coef = 0.5;
-  double ent_coef = 0.0;
-  double max_grad_norm = 0.5;
-  double target_kl = 0.0;               // 0 = no early stop
-  bool norm_obs = true;
-  double obs_clip = 10.0;
+  int minibatches = 16;                 // minibatches per epoch (the rollout split evenly, shuffled)
+  double clip_coef = 0.2;               // PPO ratio clip epsilon
+  bool clip_vloss = false;              // clip the value loss around the old values too
+  double vf_coef = 0.5;                 // weight of the value loss in the joint loss
+  double ent_coef = 0.0;                // weight of the entropy bonus
+  double max_grad_norm = 0.5;           // global gradient-norm clip of each minibatch step
+  double target_kl = 0.0;               // end the update early once approx. KL exceeds it (0 = never)
+  bool norm_obs = true;                 // normalise observations by running mean and variance
+  double obs_clip = 10.0;               // clip normalised observations to +-obs_clip
   bool norm_reward = true;              // scale by running std of the discounted return
-  double reward_clip = 10.0;
+  double reward_clip = 10.0;            // clip scaled rewards to +-reward_clip
   bool bootstrap_truncated = true;      // truncated episodes bootstrap from V(final obs)
 };
 
 // [train]: the run.
 struct TrainConfig {
-  int envs = 4096;
-  std::uint64_t seed = 1;
-  int threads = 0;                  // 0 = all cores
+  int envs = 4096;                  // parallel envs (the batch is envs x ppo.steps_per_env)
+  std::uint64_t seed = 1;           // seeds the env streams, the network init and every iteration's noise
+  int threads = 0;                  // learner workers (0 = all cores); the env steps on one thread
   // Budgets: the run stops at the first limit reached; the learning-rate schedule spans the budget
   // (annealed by the larger of the two fractions used). total_steps = 0: no step limit (then
   // minutes must be > 0). minutes = 0: no time limit. minutes counts training wall time summed
   // over resumed runs, so a run limited by time is not bit-reproducible; a step budget is.
   std::int64_t total_steps = 200'000'000;
   double minutes = 0.0;             // [min]
-  int checkpoint_every = 10;        // iterations
-  int log_every = 1;                // iterations
+  int checkpoint_every = 10;        // iterations between checkpoints (latest.pt; every 10th also kept as iter_N.pt)
+  int log_every = 1;                // iterations between progress lines on stderr
 };
 
 // A whole run: task + learner + run settings. A task file may hold only the task tables.

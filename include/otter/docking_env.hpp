@@ -170,4 +170,7 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   InputCounters counters_;
 };
 
+// The docking outcome of a finished episode (EpisodeStats::outcome holds an otter::Outcome).
+inline Outcome outcome_of(const EpisodeStats& s) { return static_cast<Outcome>(s.outcome); }
+
 }  // namespace otter

@@ -30,6 +30,10 @@ struct EpisodeInit {
   double beta_c = 0.0;         // direction the current flows towards [rad]
 };
 
+// How an episode ended (§8); DockingEnv reports it as EpisodeStats::outcome and outcome().
+enum class Outcome : std::uint8_t { running = 0, docked = 1, out_of_bounds = 2, step_limit = 3, diverged = 4 };
+const char* to_string(Outcome o);  // "running", "docked", "out_of_bounds", "step_limit", "diverged"
+
 }  // namespace otter
 
 namespace otter::task {

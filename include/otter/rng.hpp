@@ -20,10 +20,20 @@ enum Purpose : std::uint64_t {
   kUser = 100,      // first value free for callers
 };
 
+// Stafford's Mix13 finaliser (the output function of SplitMix64).
 inline constexpr std::uint64_t mix64(std::uint64_t z) {
   z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
   z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
   return z ^ (z >> 31);
+}
+// One SplitMix64 step: the golden-ratio increment, then Mix13.
+inline constexpr std::uint64_t splitmix64(std::uint64_t x) { return mix64(x + 0x9e3779b97f4a7c15ULL); }
+
+// A 64-bit seed for another generator (the learner's torch generators, network initialisation),
+// hashed from (seed, stream, counter): the learner's streams, kept apart from the env's by their
+// own stream numbers (otter_rl/trainer.hpp).
+inline constexpr std::uint64_t mix_seed(std::uint64_t seed, std::uint64_t stream, std::uint64_t counter) {
+  return splitmix64(splitmix64(splitmix64(seed) ^ stream) ^ counter);
 }
 
 // A stream key: (seed, env, episode, purpose) hashed once; draws then hash (key, counter).
@@ -31,7 +41,7 @@ struct Stream {
   std::uint64_t key;
   static constexpr Stream make(std::uint64_t seed, std::uint64_t env, std::uint64_t episode,
                                std::uint64_t purpose) {
-    std::uint64_t k = mix64(seed + 0x9e3779b97f4a7c15ULL);
+    std::uint64_t k = splitmix64(seed);
     k = mix64(k ^ (env * 0xd1b54a32d192ed03ULL + 0x8cb92ba72f3d8dd7ULL));
     k = mix64(k ^ (episode * 0xaef17502108ef2d9ULL + 0x2545f4914f6cdd1dULL));
     k = mix64(k ^ (purpose * 0xf1357aea2e62a9c5ULL + 0x3c6ef372fe94f82bULL));

@@ -16,16 +16,14 @@
 
 namespace otter {
 
-enum class Outcome : std::uint8_t { running = 0, docked = 1, out_of_bounds = 2, step_limit = 3, diverged = 4 };
-const char* to_string(Outcome o);
-
 // Statistics of one finished episode, reported in the step it ended.
 struct EpisodeStats {
   int env = 0;
   std::int64_t episode = 0;  // per-env episode counter (0-based)
   double ret = 0.0;          // undiscounted return
   int length = 0;            // control steps
-  Outcome outcome = Outcome::running;
+  bool success = false;      // the task's goal was reached (what a trainer's success rate counts)
+  std::uint8_t outcome = 0;  // how it ended, in the env's own codes (DockingEnv: otter::Outcome)
 };
 
 // Counters of bad input since the last reset().

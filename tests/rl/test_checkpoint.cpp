@@ -11,6 +11,7 @@
 #include <random>
 
 #include "otter_rl/checkpoint.hpp"
+#include "otter_rl/eval_policy.hpp"
 #include "otter_rl/threads.hpp"
 #include "otter_rl/trainer.hpp"
 #include "rl/toy_envs.hpp"

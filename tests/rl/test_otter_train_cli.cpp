@@ -15,6 +15,7 @@
 
 #include "otter/config.hpp"
 #include "otter_rl/checkpoint.hpp"
+#include "otter_rl/eval_policy.hpp"
 #include "otter_rl/trainer.hpp"
 #include "test_util.hpp"
 

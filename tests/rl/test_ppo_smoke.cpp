@@ -29,7 +29,7 @@ std::pair<double, double> evaluate(Trainer& tr) {
     std::copy(a.data_ptr<float>(), a.data_ptr<float>() + 256, act.begin());
     env.step(act.data(), act.size());
     for (const auto& e : env.finished())
-      if (std::isnan(ret[e.env])) ret[e.env] = e.ret, docked[e.env] = e.outcome == Outcome::docked;
+      if (std::isnan(ret[e.env])) ret[e.env] = e.ret, docked[e.env] = e.success;
   }
   double s = 0, d = 0;
   for (int i = 0; i < 256; ++i) s += ret[i], d += docked[i];

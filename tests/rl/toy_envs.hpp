@@ -9,20 +9,16 @@
 #include <string>
 #include <vector>
 
+#include "otter/rng.hpp"
 #include "otter/vec_env.hpp"
 #include "otter_rl/env_snapshot.hpp"
 
 namespace otter::rl::toy {
 
-inline std::uint64_t hash64(std::uint64_t x) {
-  x += 0x9e3779b97f4a7c15ull;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
-  return x ^ (x >> 31);
-}
+using rng::splitmix64;
 // Uniform in [lo, hi) from (seed, env, episode, k).
 inline double uniform(std::uint64_t seed, int env, std::int64_t ep, int k, double lo, double hi) {
-  std::uint64_t h = hash64(hash64(hash64(hash64(seed) ^ static_cast<std::uint64_t>(env)) ^
+  std::uint64_t h = splitmix64(splitmix64(splitmix64(splitmix64(seed) ^ static_cast<std::uint64_t>(env)) ^
                                   static_cast<std::uint64_t>(ep)) ^ static_cast<std::uint64_t>(k));
   return lo + (hi - lo) * static_cast<double>(h >> 11) * (1.0 / 9007199254740992.0);
 }
@@ -63,7 +59,7 @@ class ToyEnvBase : public VecEnv, public EnvSnapshot {
       trunc_[i] = trunc;
       if (term || trunc) {
         write_obs(i, &final_obs_[i * od_]);
-        fin_.push_back({i, ep_[i], ret_[i], step_[i], term ? outcome_(i) : Outcome::step_limit});
+        fin_.push_back({i, ep_[i], ret_[i], step_[i], term && success_(i), 0});
         ++ep_[i];
         start(i);
       } else {
@@ -105,7 +101,7 @@ class ToyEnvBase : public VecEnv, public EnvSnapshot {
   virtual void begin(int i) = 0;
   virtual double advance(int i, const float* a, bool& terminated) = 0;
   virtual void write_obs(int i, float* row) const = 0;
-  virtual Outcome outcome_(int i) const { return Outcome::docked; }
+  virtual bool success_(int i) const { return true; }
   double* state(int i) { return &s_[i * sd_]; }
   const double* state(int i) const { return &s_[i * sd_]; }
   double rnd(int i, int k, double lo, double hi) const { return uniform(seed_, i, ep_[i], k, lo, hi); }

@@ -1,4 +1,4 @@
-// CheckpointPolicy: see eval_policy.hpp.
+// The policy's part of a checkpoint, DeterministicPolicy and CheckpointPolicy: see eval_policy.hpp.
 #include "otter_rl/eval_policy.hpp"
 
 #include <vector>
@@ -6,6 +6,95 @@
 #include "otter/rng.hpp"
 
 namespace otter::rl {
+namespace {
+
+torch::Tensor int_vec(const std::vector<int>& v) {
+  std::vector<std::int64_t> w(v.begin(), v.end());
+  return torch::tensor(w, torch::kInt64).reshape({static_cast<std::int64_t>(w.size())});
+}
+std::vector<int> vec_int(const torch::Tensor& t) {
+  auto c = t.to(torch::kInt64).contiguous();
+  return std::vector<int>(c.data_ptr<std::int64_t>(), c.data_ptr<std::int64_t>() + c.numel());
+}
+
+}  // namespace
+
+void save_policy(TensorDict& d, const ActorCritic& model, const PPOConfig& p) {
+  const NetSpec& s = model->spec();
+  d["meta.format_version"] = int_tensor(kCheckpointFormatVersion);
+  d["meta.obs_dim"] = int_tensor(s.obs_dim);
+  d["meta.act_dim"] = int_tensor(s.act_dim);
+  d["meta.actor_hidden"] = int_vec(s.actor_hidden);
+  d["meta.critic_hidden"] = int_vec(s.critic_hidden);
+  d["meta.activation"] = bytes_to_tensor(s.activation);
+  d["meta.norm_obs"] = int_tensor(p.norm_obs ? 1 : 0);
+  d["meta.obs_clip"] = torch::tensor(p.obs_clip, torch::kFloat64);
+  for (const auto& np : model->named_parameters()) d["model." + np.key()] = np.value().detach().clone();
+}
+
+void load_policy_params(ActorCritic& model, const TensorDict& d) {
+  torch::NoGradGuard ng;
+  for (auto& np : model->named_parameters()) np.value().copy_(d.at("model." + np.key()));
+}
+
+const torch::Tensor& require_tensor(const TensorDict& d, const std::string& key, const std::string& source) {
+  auto it = d.find(key);
+  if (it == d.end()) throw CheckpointError("checkpoint '" + source + "': missing tensor(s): " + key);
+  return it->second;
+}
+
+void check_format_version(const TensorDict& d, const std::string& source) {
+  const auto v = tensor_int(require_tensor(d, "meta.format_version", source));
+  if (v != kCheckpointFormatVersion)
+    throw CheckpointError("checkpoint '" + source + "' has format version " + std::to_string(v) +
+                          ", this build reads " + std::to_string(kCheckpointFormatVersion));
+}
+
+DeterministicPolicy::DeterministicPolicy(const NetSpec& spec, bool norm_obs, double obs_clip)
+    : spec_(spec), model_(spec, 0), norm_(spec.obs_dim, norm_obs, obs_clip) {}
+
+DeterministicPolicy DeterministicPolicy::load(const std::string& path) {
+  const TensorDict d = load_tensors(path);
+  check_format_version(d, path);
+  NetSpec s;
+  s.obs_dim = static_cast<int>(tensor_int(require_tensor(d, "meta.obs_dim", path)));
+  s.act_dim = static_cast<int>(tensor_int(require_tensor(d, "meta.act_dim", path)));
+  s.actor_hidden = vec_int(require_tensor(d, "meta.actor_hidden", path));
+  s.critic_hidden = vec_int(require_tensor(d, "meta.critic_hidden", path));
+  s.activation = tensor_to_bytes(require_tensor(d, "meta.activation", path));
+  DeterministicPolicy p(s, tensor_int(require_tensor(d, "meta.norm_obs", path)) != 0,
+                        require_tensor(d, "meta.obs_clip", path).item<double>());
+  // Same layout check as training, restricted to what evaluation needs.
+  DictSpec expected;
+  TensorDict mine;
+  for (const auto& np : p.model_->named_parameters()) mine["model." + np.key()] = np.value();
+  p.norm_.save(mine, "obs_rms");
+  TensorDict got;
+  for (const auto& [k, v] : mine) {
+    expected[k] = TensorSpec{v.scalar_type(), v.sizes().vec()};
+    auto it = d.find(k);
+    if (it != d.end()) got[k] = it->second;
+  }
+  check_layout(got, expected, path);
+  load_policy_params(p.model_, d);
+  p.norm_.load(d, "obs_rms");
+  p.config_toml_ = tensor_to_bytes(require_tensor(d, "meta.config_toml", path));
+  p.global_step_ = tensor_int(require_tensor(d, "progress.global_step", path));
+  p.model_->eval();
+  return p;
+}
+
+void DeterministicPolicy::act(const float* obs, int batch, float* actions) {
+  torch::NoGradGuard ng;
+  auto o = torch::from_blob(const_cast<float*>(obs), {batch, spec_.obs_dim}, torch::kFloat32);
+  auto out = torch::from_blob(actions, {batch, spec_.act_dim}, torch::kFloat32);
+  torch::clamp_out(out, model_->action_mean(norm_.normalize(o)), -1.0, 1.0);
+}
+
+std::string checkpoint_config_toml(const std::string& path) {
+  const TensorDict d = load_tensors(path);
+  return tensor_to_bytes(require_tensor(d, "meta.config_toml", path));
+}
 
 std::unique_ptr<CheckpointPolicy> CheckpointPolicy::load(const std::string& path, bool stochastic) {
   std::unique_ptr<CheckpointPolicy> p(new CheckpointPolicy());

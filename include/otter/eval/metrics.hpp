@@ -7,7 +7,7 @@
 #include <vector>
 
 #include "otter/eval/suite.hpp"
-#include "otter/vec_env.hpp"
+#include "otter/docking_task.hpp"
 
 namespace otter::eval {
 

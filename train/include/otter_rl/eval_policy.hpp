@@ -1,6 +1,14 @@
-// A checkpoint as an evaluation policy (otter::eval::Policy) for otter_eval.
+// A trained policy outside the trainer: the policy's part of a checkpoint (written by the trainer,
+// read here), the deterministic actor, and a checkpoint as an evaluation policy for otter_eval.
 //
-// Deterministic: the trainer's DeterministicPolicy, a = clip(mean(normalise(obs)), -1, 1).
+// The policy's part of a checkpoint:
+//   meta.format_version, meta.obs_dim, meta.act_dim, meta.actor_hidden, meta.critic_hidden,
+//   meta.activation (bytes), meta.norm_obs, meta.obs_clip   the network and normaliser settings
+//   model.<param>          actor.*, critic.*, log_std (float32)
+//   obs_rms.{mean, var, count}   the observation normaliser (written by ObsNormalizer::save)
+//   meta.config_toml       the run's resolved config (bytes; written by the trainer)
+//
+// CheckpointPolicy, deterministic: DeterministicPolicy, a = clip(mean(normalise(obs)), -1, 1).
 // Stochastic: a = mean(normalise(obs)) + exp(log_std) * eps, eps ~ N(0, 1) drawn counter-based
 // from the runner's per-(episode, step) keys (rng::Stream{key}.normal(j) for action j), so a run
 // repeats exactly for the same seed; not clipped here (the env clips and counts, as in training).
@@ -14,12 +22,54 @@
 
 #include <torch/torch.h>
 
+#include "otter/config.hpp"
 #include "otter/eval.hpp"
+#include "otter_rl/checkpoint.hpp"
 #include "otter_rl/policy.hpp"
 #include "otter_rl/running_stats.hpp"
-#include "otter_rl/trainer.hpp"
 
 namespace otter::rl {
+
+// The checkpoint format this build writes and reads.
+constexpr std::int64_t kCheckpointFormatVersion = 1;
+
+// Write the network's meta.* and model.* entries into `d` (the normaliser writes its own).
+void save_policy(TensorDict& d, const ActorCritic& model, const PPOConfig& p);
+// Copy d's model.* entries into `model`'s parameters (layout already checked).
+void load_policy_params(ActorCritic& model, const TensorDict& d);
+// d[key], or CheckpointError naming `source` and the missing key.
+const torch::Tensor& require_tensor(const TensorDict& d, const std::string& key, const std::string& source);
+// CheckpointError unless d was written in kCheckpointFormatVersion.
+void check_format_version(const TensorDict& d, const std::string& source);
+
+// A trained policy for evaluation: the actor and the frozen observation normaliser of a checkpoint.
+class DeterministicPolicy {
+ public:
+  // Throws CheckpointError.
+  static DeterministicPolicy load(const std::string& checkpoint_path);
+  // obs: batch x obs_dim raw observations (as the env gives them); writes batch x act_dim actions
+  // clip(mean(normalise(obs)), -1, 1).
+  void act(const float* obs, int batch, float* actions);
+  int obs_dim() const { return spec_.obs_dim; }
+  int act_dim() const { return spec_.act_dim; }
+  const std::string& config_toml() const { return config_toml_; }  // the run's resolved config
+  std::int64_t global_step() const { return global_step_; }
+  // The loaded networks (incl. log_std, for stochastic evaluation) and the frozen normaliser.
+  ActorCritic& model() { return model_; }
+  const ObsNormalizer& obs_normalizer() const { return norm_; }
+  const NetSpec& spec() const { return spec_; }
+
+ private:
+  DeterministicPolicy(const NetSpec& spec, bool norm_obs, double obs_clip);
+  NetSpec spec_;
+  ActorCritic model_;
+  ObsNormalizer norm_;
+  std::string config_toml_;
+  std::int64_t global_step_ = 0;
+};
+
+// The resolved config TOML stored in a checkpoint (to rebuild the env and Trainer for --resume).
+std::string checkpoint_config_toml(const std::string& checkpoint_path);
 
 class CheckpointPolicy final : public otter::eval::Policy {
  public:

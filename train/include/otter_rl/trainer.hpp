@@ -3,9 +3,9 @@
 // continue exactly where it stopped.
 //
 // Determinism: all randomness of the learner is counter-based. The networks are initialised from
-// mix_seed(seed, kInitStream, 0); iteration k (0-based) draws its action noise (T x N x A standard
+// rng::mix_seed(seed, kInitStream, 0); iteration k (0-based) draws its action noise (T x N x A standard
 // normals) and its minibatch permutations from a fresh torch CPU generator seeded with
-// mix_seed(seed, kIterStream, k). So the only RNG state to checkpoint is (seed, iteration), and a
+// rng::mix_seed(seed, kIterStream, k). So the only RNG state to checkpoint is (seed, iteration), and a
 // run resumed after K iterations draws the same numbers as one that never stopped. Same seed and
 // thread count => same metrics (float reductions depend on the thread count, not on scheduling).
 #pragma once
@@ -20,6 +20,7 @@
 #include "otter/config.hpp"
 #include "otter/vec_env.hpp"
 #include "otter_rl/checkpoint.hpp"
+#include "otter_rl/metrics.hpp"
 #include "otter_rl/policy.hpp"
 #include "otter_rl/ppo.hpp"
 #include "otter_rl/rollout.hpp"
@@ -27,41 +28,18 @@
 
 namespace otter::rl {
 
+// The learner's streams of rng::mix_seed(seed, stream, counter).
 constexpr std::uint64_t kInitStream = 1, kIterStream = 2, kEnvResetStream = 3;
-// SplitMix64-based hash of (seed, stream, counter).
-std::uint64_t mix_seed(std::uint64_t seed, std::uint64_t stream, std::uint64_t counter);
 
 // The networks that the learner settings describe, for obs_dim inputs and act_dim actions, and
 // a task with control period h [s] (0: log_std_init as given, ignoring ppo.time_base_s).
 NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h = 0.0);
 
-// One training iteration's report.
-struct IterationMetrics {
-  std::int64_t iteration = 0;    // iterations completed (1 after the first)
-  std::int64_t global_step = 0;  // env steps so far (T * N per iteration)
-  double wall_s = 0;             // training wall time [s], summed over resumed runs
-  double sps = 0;                // env steps per second of this iteration (T * N / iteration_s)
-  // Time of the phases [s]. iteration_s = rollout_s + gae_s + update_s; env_s (VecEnv::step) and
-  // inference_s (policy and value forward passes, incl. truncation bootstrap) are parts of
-  // rollout_s, whose remainder is bookkeeping (noise draw, reward scaling, normaliser, copies).
-  double iteration_s = 0, rollout_s = 0, env_s = 0, inference_s = 0, gae_s = 0, update_s = 0;
-  std::int64_t episodes = 0;     // episodes that finished during the rollout
-  double mean_return = 0;        // their mean undiscounted, unscaled return (NaN if none)
-  double success_rate = 0;       // fraction that docked (Outcome::docked) (NaN if none)
-  double mean_length = 0;        // mean length [steps] (NaN if none)
-  double action_std = 0;         // mean exp(log_std)
-  UpdateStats update;
-};
-
-// CSV of IterationMetrics: a header line and one row per iteration (no trailing newline).
-std::string metrics_csv_header();
-std::string metrics_csv_row(const IterationMetrics& m);
-
 class Trainer {
  public:
   // Resets `env` with cfg.train.seed. env must outlive the Trainer; cfg.train.envs is not used
   // (the env's size is); cfg.train.threads is the number of update workers (see ppo.hpp; call
-  // configure_threads first). Throws std::invalid_argument on inconsistent settings.
+  // configure_threads first). Throws ConfigError if cfg breaks a rule of validate(RunConfig).
   Trainer(const RunConfig& cfg, VecEnv& env);
 
   // Rollout + update. Throws NonFiniteError (non-finite loss, gradient, reward or observation);
@@ -111,34 +89,5 @@ class Trainer {
   double wall_s_ = 0;       // wall time at the end of the last iteration [s] (checkpointed)
   std::chrono::steady_clock::time_point start_;
 };
-
-// A trained policy for evaluation: the actor and the frozen observation normaliser of a checkpoint.
-class DeterministicPolicy {
- public:
-  // Throws CheckpointError.
-  static DeterministicPolicy load(const std::string& checkpoint_path);
-  // obs: batch x obs_dim raw observations (as the env gives them); writes batch x act_dim actions
-  // clip(mean(normalise(obs)), -1, 1).
-  void act(const float* obs, int batch, float* actions);
-  int obs_dim() const { return spec_.obs_dim; }
-  int act_dim() const { return spec_.act_dim; }
-  const std::string& config_toml() const { return config_toml_; }  // the run's resolved config
-  std::int64_t global_step() const { return global_step_; }
-  // The loaded networks (incl. log_std, for stochastic evaluation) and the frozen normaliser.
-  ActorCritic& model() { return model_; }
-  const ObsNormalizer& obs_normalizer() const { return norm_; }
-  const NetSpec& spec() const { return spec_; }
-
- private:
-  DeterministicPolicy(const NetSpec& spec, bool norm_obs, double obs_clip);
-  NetSpec spec_;
-  ActorCritic model_;
-  ObsNormalizer norm_;
-  std::string config_toml_;
-  std::int64_t global_step_ = 0;
-};
-
-// The resolved config TOML stored in a checkpoint (to rebuild the env and Trainer for --resume).
-std::string checkpoint_config_toml(const std::string& checkpoint_path);
 
 }  // namespace otter::rl
