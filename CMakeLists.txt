@@ -6,6 +6,7 @@ option(OTTER_NATIVE "Compile for the host's SIMD (-march=native)" ON)
 option(OTTER_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(OTTER_BUILD_BENCH "Build the Google Benchmark suite" ON)
 option(OTTER_WITH_TORCH "Build the LibTorch learner, otter_train and otter_eval" ON)
+option(OTTER_PYTHON "Build the otter_dock Python module (pybind11; needs OTTER_WITH_TORCH)" ON)
 option(OTTER_VEC_REPORT "Print GCC's vectorisation report for the dynamics kernel" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
@@ -51,6 +52,7 @@ find_package(OpenMP REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3.10 REQUIRED)  # the evaluator's summary.json
 find_package(PkgConfig REQUIRED)
+include(GNUInstallDirs)
 pkg_check_modules(TOMLPP REQUIRED IMPORTED_TARGET tomlplusplus)
 
 # Common compile options for project targets. No -ffast-math: results must be reproducible and
@@ -69,9 +71,14 @@ target_compile_definitions(otter_options INTERFACE OTTER_SHARED_DIR="${OTTER_SHA
 # ---- Core simulation library (no LibTorch) ---------------------------------------------------
 file(GLOB OTTER_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp ${CMAKE_CURRENT_SOURCE_DIR}/src/eval/*.cpp)
 add_library(otter_core STATIC ${OTTER_CORE_SOURCES})
-target_include_directories(otter_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(otter_core PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX PkgConfig::TOMLPP
-                      PRIVATE otter_options nlohmann_json::nlohmann_json)
+target_include_directories(otter_core PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+                                             $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+# toml++ and nlohmann-json are used by the sources only (no public header includes them).
+target_link_libraries(otter_core PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX
+                      PRIVATE otter_options PkgConfig::TOMLPP nlohmann_json::nlohmann_json)
+# The public headers hold Eigen fixed-size members whose alignment depends on the SIMD flags, so
+# every user of the library must compile with the same ones (also projects using the package).
+target_compile_options(otter_core PUBLIC $<$<BOOL:${OTTER_NATIVE}>:-march=native>)
 set_target_properties(otter_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
 if(OTTER_VEC_REPORT)
   set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/src/dynamics.cpp PROPERTIES
@@ -95,6 +102,7 @@ if(OTTER_WITH_TORCH)
   add_library(otter_rl STATIC ${OTTER_RL_SOURCES})
   target_include_directories(otter_rl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/train/include)
   target_link_libraries(otter_rl PUBLIC otter_core ${TORCH_LIBRARIES} PRIVATE otter_options)
+  set_target_properties(otter_rl PROPERTIES POSITION_INDEPENDENT_CODE ON)  # linked into the Python module
 
   foreach(tool otter_train otter_eval)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/train/${tool}.cpp)
@@ -105,6 +113,30 @@ if(OTTER_WITH_TORCH)
   # The headline throughput command (not a Google Benchmark suite; built with or without the bench).
   add_executable(otter_bench bench/otter_bench.cpp)
   target_link_libraries(otter_bench PRIVATE otter_rl otter_options CLI11::CLI11)
+endif()
+
+# ---- Python module otter_dock (build/python/otter_dock; PYTHONPATH=build/python) -------------
+# Built for Debian's /usr/bin/python3, where python3-numpy and python3-pytest live.
+set(OTTER_PYTHON_BUILT OFF)
+if(OTTER_PYTHON AND OTTER_WITH_TORCH)
+  if(NOT Python3_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(Python3_EXECUTABLE /usr/bin/python3)
+  endif()
+  find_package(Python3 COMPONENTS Interpreter Development.Module)
+  find_package(pybind11 CONFIG QUIET)
+  if(Python3_FOUND AND pybind11_FOUND)
+    set(OTTER_PY_DIR ${CMAKE_BINARY_DIR}/python/otter_dock)
+    pybind11_add_module(otter_dock_core MODULE python/module.cpp)
+    set_target_properties(otter_dock_core PROPERTIES OUTPUT_NAME _core LIBRARY_OUTPUT_DIRECTORY ${OTTER_PY_DIR})
+    target_link_libraries(otter_dock_core PRIVATE otter_rl otter_options)
+    configure_file(python/otter_dock/__init__.py ${OTTER_PY_DIR}/__init__.py COPYONLY)
+    file(WRITE ${OTTER_PY_DIR}/_build_info.py
+         "# Written by CMake: where this build's sources are.\nSOURCE_DIR = \"${CMAKE_CURRENT_SOURCE_DIR}\"\n"
+         "CONFIG_DIR = \"${CMAKE_CURRENT_SOURCE_DIR}/configs\"\n")
+    set(OTTER_PYTHON_BUILT ON)
+  else()
+    message(STATUS "otter_dock Python module not built: needs python3-dev and pybind11-dev (scripts/setup.sh)")
+  endif()
 endif()
 
 # ---- Tests: one executable per tests/test_*.cpp (tests/rl/ need LibTorch) --------------------
@@ -124,7 +156,8 @@ if(OTTER_BUILD_TESTS)
     if(name STREQUAL "test_aos_env")  # checks the benchmark's AoS baseline (bench/aos_env.hpp)
       target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/bench)
     endif()
-    target_link_libraries(${name} PRIVATE otter_core otter_options GTest::gtest_main nlohmann_json::nlohmann_json)
+    target_link_libraries(${name} PRIVATE otter_core otter_options GTest::gtest_main nlohmann_json::nlohmann_json
+                          PkgConfig::TOMLPP)
     if(src MATCHES "/tests/rl/")
       target_link_libraries(${name} PRIVATE otter_rl)
     endif()
@@ -132,6 +165,13 @@ if(OTTER_BUILD_TESTS)
                                OTTER_TEST_DATA_DIR="${OTTER_TEST_DATA_DIR}")
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
   endforeach()
+  if(OTTER_PYTHON_BUILT)
+    # The Python module's tests (pytest, Debian python3-pytest), one ctest entry.
+    add_test(NAME python.otter_dock COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
+             ${CMAKE_CURRENT_SOURCE_DIR}/tests/python)
+    set_tests_properties(python.otter_dock PROPERTIES TIMEOUT 900
+                         ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;OTTER_BUILD_DIR=${CMAKE_BINARY_DIR}")
+  endif()
 endif()
 
 # ---- Benchmarks ------------------------------------------------------------------------------
@@ -149,4 +189,31 @@ if(OTTER_BUILD_BENCH)
       target_link_libraries(${name} PRIVATE otter_rl)
     endif()
   endforeach()
+endif()
+
+# ---- CMake package: cmake --install installs otter_core as OtterDock::core ---------------------
+# Headers (include/otter), the static library, the case files (share/otter-dock/configs) and
+# lib/cmake/OtterDock; another project does find_package(OtterDock REQUIRED) and links
+# OtterDock::core (examples/cpp_consumer). The library is compiled for this build's CPU
+# (OTTER_NATIVE).
+include(CMakePackageConfigHelpers)
+set(OTTER_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/OtterDock)
+set_target_properties(otter_core PROPERTIES EXPORT_NAME core)
+install(TARGETS otter_core otter_options EXPORT OtterDockTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY include/otter DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_DATADIR}/otter-dock/configs FILES_MATCHING PATTERN "*.toml")
+install(EXPORT OtterDockTargets NAMESPACE OtterDock:: DESTINATION ${OTTER_CMAKE_DIR})
+configure_package_config_file(cmake/OtterDockConfig.cmake.in ${CMAKE_BINARY_DIR}/OtterDockConfig.cmake
+                              INSTALL_DESTINATION ${OTTER_CMAKE_DIR} PATH_VARS CMAKE_INSTALL_DATADIR)
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/OtterDockConfigVersion.cmake
+                                 VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/OtterDockConfig.cmake ${CMAKE_BINARY_DIR}/OtterDockConfigVersion.cmake
+        DESTINATION ${OTTER_CMAKE_DIR})
+if(OTTER_BUILD_TESTS)
+  # Install into a scratch prefix, build examples/cpp_consumer against it and run it.
+  add_test(NAME package.cpp_consumer
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/tests/package/consumer_test.sh ${CMAKE_BINARY_DIR}
+                   ${CMAKE_CURRENT_SOURCE_DIR})
+  set_tests_properties(package.cpp_consumer PROPERTIES TIMEOUT 900)
 endif()

@@ -77,26 +77,13 @@ int run(const Args& a, const std::string& command_line) {
   const int threads = rl::configure_threads(a.threads);
   const bool stochastic = a.stochastic;
 
-  // Policy and base config.
-  std::unique_ptr<eval::Policy> policy;
-  RunConfig cfg;
-  eval::RunInfo info;
-  info.policy = a.policy;
-  if (a.policy == "scripted") {
-    info.policy_kind = "scripted";
-    if (stochastic) std::fprintf(stderr, "otter_eval: warning: the scripted policy is deterministic; --stochastic ignored\n");
-  } else {
-    auto cp = rl::CheckpointPolicy::load(a.policy, stochastic);
-    cfg = parse_run_config(cp->config_toml(), a.policy + " (stored config)");
-    info.policy_kind = "checkpoint";
-    info.policy_global_step = cp->global_step();
-    policy = std::move(cp);
-  }
-  if (!a.configs.empty()) cfg = load_run_config_files(a.configs);
-  for (const std::string& s : a.sets) apply_override(cfg, s);
-  validate(cfg);
-  const TaskConfig& task = cfg.task;
-  if (!policy) policy = std::make_unique<eval::ScriptedPolicy>(task);
+  // Policy and config.
+  if (a.policy == "scripted" && stochastic)
+    std::fprintf(stderr, "otter_eval: warning: the scripted policy is deterministic; --stochastic ignored\n");
+  rl::EvalSetup setup = rl::prepare_evaluation(a.policy, a.configs, a.sets, stochastic);
+  eval::Policy* policy = setup.policy.get();
+  eval::RunInfo& info = setup.info;
+  const TaskConfig& task = setup.cfg.task;
 
   // Suite.
   eval::Suite suite;
@@ -147,11 +134,8 @@ int run(const Args& a, const std::string& command_line) {
   const eval::RunResult r = eval::run_suite(task, suite, *policy, ro);
 
   info.suite = suite.name;
-  info.deterministic = !stochastic || a.policy == "scripted";
   info.seed = a.seed;
   info.threads = threads;
-  info.config_toml = to_toml(cfg.task);
-  info.config_name = task.name;
   info.command_line = command_line;
   eval::write_outputs(a.out, info, suite, r);
 

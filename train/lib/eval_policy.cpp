@@ -127,4 +127,27 @@ void CheckpointPolicy::act(const float* obs, int n, float* actions, const std::u
   }
 }
 
+EvalSetup prepare_evaluation(const std::string& policy, const std::vector<std::string>& configs,
+                             const std::vector<std::string>& sets, bool stochastic) {
+  EvalSetup e;
+  e.info.policy = policy;
+  if (policy == "scripted") {
+    e.info.policy_kind = "scripted";
+  } else {
+    auto cp = CheckpointPolicy::load(policy, stochastic);
+    e.cfg = parse_run_config(cp->config_toml(), policy + " (stored config)");
+    e.info.policy_kind = "checkpoint";
+    e.info.policy_global_step = cp->global_step();
+    e.policy = std::move(cp);
+  }
+  if (!configs.empty()) e.cfg = load_run_config_files(configs);
+  for (const std::string& s : sets) apply_override(e.cfg, s);
+  validate(e.cfg);
+  if (!e.policy) e.policy = std::make_unique<otter::eval::ScriptedPolicy>(e.cfg.task);
+  e.info.deterministic = !stochastic || policy == "scripted";
+  e.info.config_toml = to_toml(e.cfg.task);
+  e.info.config_name = e.cfg.task.name;
+  return e;
+}
+
 }  // namespace otter::rl

@@ -19,6 +19,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <torch/torch.h>
 
@@ -92,5 +93,18 @@ class CheckpointPolicy final : public otter::eval::Policy {
   // Stochastic mode only.
   torch::Tensor std_;  // exp(log_std), (act_dim) float32
 };
+
+// What otter_eval and the Python module evaluate: `policy` is "scripted" (the line-of-sight
+// baseline, otter/eval/policy.hpp) or a checkpoint path. The config is the checkpoint's stored one,
+// or `configs` merged in order when given (required for "scripted" unless the built-in defaults
+// will do), then the `sets` overrides ("table.key=value"); validated. info gets the policy fields
+// and the config's name and resolved TOML. Throws CheckpointError or ConfigError.
+struct EvalSetup {
+  std::unique_ptr<otter::eval::Policy> policy;
+  RunConfig cfg;
+  otter::eval::RunInfo info;
+};
+EvalSetup prepare_evaluation(const std::string& policy, const std::vector<std::string>& configs,
+                             const std::vector<std::string>& sets, bool stochastic);
 
 }  // namespace otter::rl

@@ -1,0 +1,228 @@
+// otter_dock._core: the batched DockingEnv and the evaluator for Python (pybind11). The Python
+// package otter_dock (python/otter_dock/__init__.py) builds the Gymnasium-style API on top.
+//
+// Zero copy: obs, final_obs, reward, terminated, truncated, outcome and the reward terms are numpy
+// views of the env's own buffers (fixed addresses for the env's lifetime; each view keeps the env
+// alive through its base object). They are overwritten by the next step() or reset().
+// step() takes an (num_envs, 2) float32 or float64 array (float32 C-contiguous: no copy), checks
+// it, and runs without the GIL.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <cstdint>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "otter/config.hpp"
+#include "otter/docking_env.hpp"
+#include "otter/eval.hpp"
+#include "otter_rl/eval_policy.hpp"
+#include "otter_rl/threads.hpp"
+
+namespace py = pybind11;
+using otter::DockingEnv;
+
+namespace {
+
+// The config of a Python env: task files merged in order, then "table.key=value" overrides. An
+// empty list of files means the built-in defaults (case 3 with measured current).
+otter::TaskConfig make_task(const std::vector<std::string>& files, const std::vector<std::string>& sets) {
+  otter::RunConfig cfg;
+  if (!files.empty()) cfg = otter::load_run_config_files(files);
+  for (const std::string& s : sets) otter::apply_override(cfg, s);
+  otter::validate(cfg);
+  return cfg.task;
+}
+
+// A numpy view of `count` x `cols` elements at `ptr`, owned by `owner` (the env).
+template <class T>
+py::array view(const T* ptr, py::ssize_t rows, py::ssize_t cols, py::handle owner, bool as_bool = false) {
+  std::vector<py::ssize_t> shape{rows}, strides{static_cast<py::ssize_t>(sizeof(T)) * cols};
+  if (cols > 0) {
+    shape.push_back(cols);
+    strides.push_back(sizeof(T));
+  } else {
+    strides[0] = sizeof(T);
+  }
+  py::dtype dt = as_bool ? py::dtype("bool") : py::dtype::of<T>();
+  py::array a(dt, shape, strides, ptr, owner);
+  // The env owns these buffers; a caller writing into them would corrupt the next step.
+  py::detail::array_proxy(a.ptr())->flags &= ~py::detail::npy_api::NPY_ARRAY_WRITEABLE_;
+  return a;
+}
+
+void step(DockingEnv& env, const py::array& actions) {
+  const py::ssize_t n = env.num_envs(), A = env.act_dim();
+  if (actions.ndim() != 2 || actions.shape(0) != n || actions.shape(1) != A)
+    throw py::value_error("actions must have shape (" + std::to_string(n) + ", " + std::to_string(A) + ") (num_envs, 2), got " +
+                          std::string(py::str(py::tuple(py::cast(std::vector<py::ssize_t>(
+                              actions.shape(), actions.shape() + actions.ndim()))))));
+  const bool f32 = actions.dtype().is(py::dtype::of<float>());
+  if (!f32 && !actions.dtype().is(py::dtype::of<double>()))
+    throw py::value_error("actions must be float32 or float64, got " + std::string(py::str(actions.dtype())));
+  using F32 = py::array_t<float, py::array::c_style | py::array::forcecast>;
+  F32 a;
+  if (f32 && (actions.flags() & py::array::c_style)) a = py::reinterpret_borrow<F32>(actions);
+  else a = F32::ensure(actions);  // the one copy (dtype or layout)
+  if (!a) throw py::value_error("actions could not be converted to a C-contiguous float32 array");
+  const float* p = a.data();
+  py::gil_scoped_release release;
+  env.step(p, static_cast<std::size_t>(n * A));
+}
+
+// The episodes that ended in the last step, as arrays (env order).
+py::dict finished(const DockingEnv& env) {
+  const auto& fin = env.finished();
+  const py::ssize_t k = static_cast<py::ssize_t>(fin.size());
+  py::array_t<std::int32_t> idx(k), len(k);
+  py::array_t<std::int64_t> ep(k);
+  py::array_t<double> ret(k);
+  py::array_t<bool> ok(k);
+  py::array_t<std::uint8_t> out(k);
+  for (py::ssize_t i = 0; i < k; ++i) {
+    const auto& e = fin[static_cast<std::size_t>(i)];
+    idx.mutable_at(i) = e.env;
+    len.mutable_at(i) = e.length;
+    ep.mutable_at(i) = e.episode;
+    ret.mutable_at(i) = e.ret;
+    ok.mutable_at(i) = e.success;
+    out.mutable_at(i) = e.outcome;
+  }
+  py::dict d;
+  d["env"] = idx;
+  d["episode"] = ep;
+  d["return"] = ret;
+  d["length"] = len;
+  d["success"] = ok;
+  d["outcome"] = out;
+  return d;
+}
+
+py::dict counters(const DockingEnv& env) {
+  const auto& c = env.counters();
+  py::dict d;
+  d["nonfinite_actions"] = c.nonfinite_actions;
+  d["clipped_actions"] = c.clipped_actions;
+  d["diverged"] = c.diverged;
+  return d;
+}
+
+// The final true states of the envs whose episode ended in the last step: (k, 12) float64 rows
+// (x, y, z, phi, theta, psi, u, v, w, p, q, r), in the order of finished().
+py::array final_states(const DockingEnv& env) {
+  const auto& fin = env.finished();
+  py::array_t<double> a({static_cast<py::ssize_t>(fin.size()), static_cast<py::ssize_t>(12)});
+  auto m = a.mutable_unchecked<2>();
+  for (std::size_t i = 0; i < fin.size(); ++i) {
+    const auto& s = env.final_state(fin[i].env);
+    for (int j = 0; j < 6; ++j) {
+      m(static_cast<py::ssize_t>(i), j) = s.eta[j];
+      m(static_cast<py::ssize_t>(i), 6 + j) = s.nu[j];
+    }
+  }
+  return a;
+}
+
+// A suite run of otter_eval (same policy and config resolution, same runner, same summary.json),
+// returned as its JSON text.
+std::string evaluate(const std::string& policy, const std::string& suite_name, const std::vector<std::string>& configs,
+                     const std::vector<std::string>& sets, std::uint64_t seed, int episodes, bool stochastic,
+                     int threads) {
+  otter::rl::configure_threads(1);  // LibTorch one thread per op, as in otter_eval
+  otter::rl::EvalSetup setup = otter::rl::prepare_evaluation(policy, configs, sets, stochastic);
+  const otter::TaskConfig& task = setup.cfg.task;
+  otter::eval::SuiteOptions so;
+  so.seed = seed;
+  if (episodes > 0) so.episodes = episodes;
+  const otter::eval::Suite suite = otter::eval::make_suite(suite_name, so, task);
+  otter::eval::check_suite(suite, task);
+  otter::eval::RunOptions ro;
+  ro.seed = seed;
+  ro.threads = threads;
+  ro.keep_trajectories = false;
+  otter::eval::RunResult r;
+  {
+    py::gil_scoped_release release;
+    r = otter::eval::run_suite(task, suite, *setup.policy, ro);
+  }
+  setup.info.suite = suite.name;
+  setup.info.seed = seed;
+  setup.info.threads = threads;
+  setup.info.command_line = "otter_dock.evaluate";
+  return otter::eval::summary_json(setup.info, otter::eval::summarize(suite, r.episodes), r);
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "otter-dock's batched docking env and evaluator (use the otter_dock package)";
+  py::register_exception<otter::ConfigError>(m, "ConfigError", PyExc_ValueError);
+  py::register_exception<otter::rl::CheckpointError>(m, "CheckpointError", PyExc_ValueError);
+  py::register_exception<otter::eval::EvalError>(m, "EvalError", PyExc_ValueError);
+
+  py::class_<DockingEnv>(m, "Env")
+      .def(py::init([](const std::vector<std::string>& files, const std::vector<std::string>& sets, int num_envs,
+                       std::uint64_t seed, int threads) {
+             if (num_envs < 1) throw py::value_error("num_envs must be >= 1, got " + std::to_string(num_envs));
+             return std::make_unique<DockingEnv>(make_task(files, sets), num_envs, seed, threads);
+           }),
+           py::arg("configs"), py::arg("overrides"), py::arg("num_envs"), py::arg("seed"), py::arg("threads"))
+      .def_property_readonly("num_envs", &DockingEnv::num_envs)
+      .def_property_readonly("obs_dim", &DockingEnv::obs_dim)
+      .def_property_readonly("act_dim", &DockingEnv::act_dim)
+      .def_property_readonly("threads", &DockingEnv::threads)
+      .def_property_readonly("control_period", [](const DockingEnv& e) { return e.config().sim.h; })
+      .def_property_readonly("max_steps", [](const DockingEnv& e) { return e.config().sim.max_steps; })
+      .def_property_readonly("config_name", [](const DockingEnv& e) { return e.config().name; })
+      .def_property_readonly("config_toml", [](const DockingEnv& e) { return otter::to_toml(e.config()); })
+      .def("reset", [](DockingEnv& e, std::uint64_t seed) {
+             py::gil_scoped_release release;
+             e.reset(seed);
+           }, py::arg("seed"))
+      .def("step", &step, py::arg("actions"))
+      // Views (fixed addresses): build them once and keep them.
+      .def("obs_view", [](py::object self) {
+        const auto& e = self.cast<const DockingEnv&>();
+        return view(e.obs(), e.num_envs(), e.obs_dim(), self);
+      })
+      .def("final_obs_view", [](py::object self) {
+        const auto& e = self.cast<const DockingEnv&>();
+        return view(e.final_obs(), e.num_envs(), e.obs_dim(), self);
+      })
+      .def("reward_view", [](py::object self) {
+        const auto& e = self.cast<const DockingEnv&>();
+        return view(e.reward(), e.num_envs(), 0, self);
+      })
+      .def("terminated_view", [](py::object self) {
+        const auto& e = self.cast<const DockingEnv&>();
+        return view(e.terminated(), e.num_envs(), 0, self, true);
+      })
+      .def("truncated_view", [](py::object self) {
+        const auto& e = self.cast<const DockingEnv&>();
+        return view(e.truncated(), e.num_envs(), 0, self, true);
+      })
+      .def("outcome_view", [](py::object self) {
+        const auto& e = self.cast<const DockingEnv&>();
+        return view(e.outcome(), e.num_envs(), 0, self);
+      })
+      .def("reward_term_view", [](py::object self, int term) {
+        const auto& e = self.cast<const DockingEnv&>();
+        if (term < 0 || term >= otter::kNumRewardTerms) throw py::index_error("reward term out of range");
+        return view(e.reward_term(term), e.num_envs(), 0, self);
+      })
+      .def("finished", &finished)
+      .def("final_states", &final_states)
+      .def("counters", &counters);
+
+  std::vector<std::string> terms, outcomes;
+  for (int k = 0; k < otter::kNumRewardTerms; ++k) terms.emplace_back(otter::reward_term_name(k));
+  for (int k = 0; k <= static_cast<int>(otter::Outcome::diverged); ++k)
+    outcomes.emplace_back(otter::to_string(static_cast<otter::Outcome>(k)));
+  m.attr("REWARD_TERMS") = terms;
+  m.attr("OUTCOMES") = outcomes;
+  m.def("evaluate", &evaluate, py::arg("policy"), py::arg("suite"), py::arg("configs"), py::arg("overrides"),
+        py::arg("seed"), py::arg("episodes"), py::arg("stochastic"), py::arg("threads"));
+}

@@ -1,0 +1,259 @@
+"""Tests of the otter_dock Python module (run by ctest as python.otter_dock, PYTHONPATH=build/python)."""
+import json
+import os
+import subprocess
+
+import numpy as np
+import pytest
+
+import otter_dock
+
+SRC = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+BUILD = os.environ.get("OTTER_BUILD_DIR", os.path.join(SRC, "build"))
+CASE3 = os.path.join(SRC, "configs", "case3_dvl.toml")
+M64 = (1 << 64) - 1
+
+
+# ---- the C++ side's counter-based random actions (otter/rng.hpp), exactly -----------------------
+def _mix64(z):
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & M64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & M64
+    return z ^ (z >> 31)
+
+
+def _stream(seed, env, episode, purpose):
+    k = _mix64((seed + 0x9E3779B97F4A7C15) & M64)
+    k = _mix64(k ^ ((env * 0xD1B54A32D192ED03 + 0x8CB92BA72F3D8DD7) & M64))
+    k = _mix64(k ^ ((episode * 0xAEF17502108EF2D9 + 0x2545F4914F6CDD1D) & M64))
+    return _mix64(k ^ ((purpose * 0xF1357AEA2E62A9C5 + 0x3C6EF372FE94F82B) & M64))
+
+
+def _uniform(key, counter, lo, hi):
+    b = _mix64(key ^ _mix64((counter * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019) & M64))
+    return lo + (hi - lo) * ((b >> 11) * 2.0 ** -53)
+
+
+def rollout_actions(seed, n, steps):
+    """otter_rollout env --policy random's actions: (steps, n, 2) float32."""
+    keys = [_stream(seed, i, 0, 3) for i in range(n)]  # rng::kPolicy = 3
+    a = np.empty((steps, n, 2), dtype=np.float32)
+    for k in range(steps):
+        for i in range(n):
+            a[k, i, 0] = _uniform(keys[i], 2 * k, -1.0, 1.0)
+            a[k, i, 1] = _uniform(keys[i], 2 * k + 1, -1.0, 1.0)
+    return a
+
+
+def random_actions(n, seed=0):
+    return np.random.default_rng(seed).uniform(-1, 1, (n, 2)).astype(np.float32)
+
+
+# ---- the same numbers as the C++ env ---------------------------------------------------------------
+def test_observations_rewards_and_flags_equal_the_cpp_env(tmp_path):
+    tool = os.path.join(BUILD, "otter_rollout")
+    if not os.path.exists(tool):
+        pytest.skip("otter_rollout not built")
+    n, steps, seed = 48, 300, 5
+    out = tmp_path / "env.csv"
+    subprocess.run([tool, "env", "--config", CASE3, "--envs", str(n), "--steps", str(steps), "--seed", str(seed),
+                    "--threads", "1", "--policy", "random", "--out", str(out)], check=True)
+    ref = np.loadtxt(out, delimiter=",", skiprows=1)
+    env = otter_dock.DockingVecEnv(config=CASE3, num_envs=n, seed=seed, threads=1)
+    d = env.single_observation_space.shape[0]
+    obs, _ = env.reset(seed=seed)
+    rows = ref[ref[:, 0] == 0]
+    np.testing.assert_array_equal(obs, rows[:, 2:2 + d].astype(np.float32))
+    acts = rollout_actions(seed, n, steps)
+    ended = 0
+    for k in range(steps):
+        obs, rew, term, trunc, info = env.step(acts[k])
+        rows = ref[ref[:, 0] == k + 1]
+        np.testing.assert_array_equal(obs, rows[:, 2:2 + d].astype(np.float32), err_msg=f"step {k + 1}")
+        np.testing.assert_array_equal(rew, rows[:, 2 + d].astype(np.float32))
+        np.testing.assert_array_equal(term, rows[:, 3 + d] != 0)
+        np.testing.assert_array_equal(trunc, rows[:, 4 + d] != 0)
+        ended += int(term.sum() + trunc.sum())
+    assert ended > 0  # autoresets were compared too
+
+
+def test_thread_count_changes_nothing():
+    outs = []
+    for threads in (1, 2):
+        env = otter_dock.DockingVecEnv(config=CASE3, num_envs=512, seed=3, threads=threads, copy=True)
+        env.reset()
+        for k in range(200):
+            obs, rew, term, trunc, _ = env.step(random_actions(512, k))
+        outs.append((obs, rew, term, trunc, env.counters()))
+    for a, b in zip(outs[0][:4], outs[1][:4]):
+        np.testing.assert_array_equal(a, b)
+    assert outs[0][4] == outs[1][4]
+
+
+# ---- zero copy and bad input -----------------------------------------------------------------------
+def _addr(a):
+    return a.__array_interface__["data"][0]
+
+
+def test_views_are_the_envs_buffers_every_step():
+    env = otter_dock.DockingVecEnv(config=CASE3, num_envs=64, seed=1, threads=1)
+    obs0, _ = env.reset()
+    first = [_addr(x) for x in env.step(random_actions(64))[:4]]
+    assert _addr(obs0) == first[0]
+    for k in range(5):
+        obs, rew, term, trunc, _ = env.step(random_actions(64, k))
+        assert [_addr(x) for x in (obs, rew, term, trunc)] == first
+    assert not obs.flags.writeable and not rew.flags.writeable
+    assert obs.dtype == np.float32 and term.dtype == np.bool_ and obs.shape == (64, env.single_observation_space.shape[0])
+    with pytest.raises(ValueError):
+        obs[0, 0] = 1.0
+    before = obs.copy()
+    env.step(random_actions(64, 99))
+    assert not np.array_equal(before, obs)  # overwritten by the next step, as documented
+    # copy=True: fresh arrays with the same values.
+    env2 = otter_dock.DockingVecEnv(config=CASE3, num_envs=64, seed=1, threads=1, copy=True)
+    o2, _ = env2.reset()
+    assert _addr(o2) != _addr(env2.reset()[0])
+
+
+def test_actions_of_any_float_layout_give_the_same_step():
+    a32 = random_actions(64, 7)
+    results = []
+    for a in (a32, a32.astype(np.float64), np.asfortranarray(a32), np.repeat(a32, 2, axis=0)[::2], a32.tolist()):
+        env = otter_dock.DockingVecEnv(config=CASE3, num_envs=64, seed=2, threads=1, copy=True)
+        env.reset()
+        results.append(env.step(a)[0])
+    for r in results[1:]:
+        np.testing.assert_array_equal(results[0], r)
+
+
+def test_bad_actions_are_clear_errors_or_sanitised():
+    env = otter_dock.DockingVecEnv(config=CASE3, num_envs=16, seed=1, threads=1)
+    env.reset()
+    with pytest.raises(ValueError, match=r"shape \(16, 2\)"):
+        env.step(np.zeros((16, 3), np.float32))
+    with pytest.raises(ValueError, match=r"shape \(16, 2\)"):
+        env.step(np.zeros(32, np.float32))
+    with pytest.raises(ValueError, match="float32 or float64"):
+        env.step(np.zeros((16, 2), np.int64))
+    bad = np.full((16, 2), np.nan, np.float32)
+    bad[::2] = 1e30
+    for _ in range(20):
+        obs, rew, _, _, _ = env.step(bad)
+    assert np.isfinite(obs).all() and np.isfinite(rew).all()
+    c = env.counters()
+    assert c["nonfinite_actions"] == 20 * 16 and c["clipped_actions"] == 20 * 16 and c["diverged"] == 0
+
+
+def test_config_errors_name_the_key():
+    with pytest.raises(otter_dock.ConfigError, match="reward.no_such_key"):
+        otter_dock.DockingVecEnv(config=CASE3, num_envs=4, overrides={"reward.no_such_key": 1.0})
+    with pytest.raises(ValueError, match="sim.h"):
+        otter_dock.DockingVecEnv(config=CASE3, num_envs=4, overrides={"sim.h": -1.0})
+    with pytest.raises(ValueError, match="num_envs"):
+        otter_dock.DockingVecEnv(config=CASE3, num_envs=0)
+    env = otter_dock.DockingVecEnv(config="case1", num_envs=4, overrides={"sim.propeller": "lag"})
+    assert env.config_name == "case1" and 'propeller = "lag"' in env.config_toml
+
+
+# ---- Gymnasium conventions -------------------------------------------------------------------------
+def test_spaces_and_metadata():
+    env = otter_dock.DockingVecEnv(config=CASE3, num_envs=8)
+    assert env.num_envs == 8
+    assert env.single_observation_space.shape == (10,) and env.observation_space.shape == (8, 10)
+    assert env.single_action_space.shape == (2,) and env.action_space.shape == (8, 2)
+    assert np.all(env.single_action_space.low == -1) and np.all(env.single_action_space.high == 1)
+    assert env.metadata["autoreset_mode"] == otter_dock.AutoresetMode.SAME_STEP
+    assert otter_dock.DockingVecEnv(config="case2", num_envs=2).single_observation_space.shape == (8,)
+
+
+def test_same_step_autoreset_infos():
+    n = 256
+    env = otter_dock.DockingVecEnv(config=CASE3, num_envs=n, seed=4, threads=1)
+    env.reset()
+    seen = 0
+    for k in range(600):
+        obs, rew, term, trunc, info = env.step(random_actions(n, k))
+        ended = term | trunc
+        terms = env.reward_terms()
+        total = (terms["r_ed"] + terms["r_ed_dot"] + terms["r_epsi"] + terms["r_u"] - terms["r_n"] - terms["r_adot"]
+                 - terms["r_over"] + terms["terminal"])
+        np.testing.assert_allclose(total, rew, rtol=1e-5, atol=1e-4)
+        if not ended.any():
+            assert info == {}
+            continue
+        seen += int(ended.sum())
+        for key in ("final_obs", "final_info", "episode", "outcome", "success"):
+            np.testing.assert_array_equal(info["_" + key], ended)
+        fi = info["final_info"]
+        np.testing.assert_array_equal(fi["_episode"], ended)
+        assert set(info["episode"]) >= {"r", "l", "t", "_r", "_l", "_t"}
+        i = int(np.flatnonzero(ended)[0])
+        assert not np.array_equal(info["final_obs"][i], obs[i])   # obs[i] is the next episode's first
+        assert obs[i, 7] == -1.0                                   # step number n = 0 -> -1
+        assert info["episode"]["l"][i] >= 1
+        assert info["episode"]["t"][i] == pytest.approx(info["episode"]["l"][i] * env.control_period)
+        name = otter_dock.OUTCOMES[info["outcome"][i]]
+        assert name in otter_dock.OUTCOMES[1:]
+        assert info["success"][i] == (name == "docked")
+        assert (name == "step_limit") == bool(trunc[i])
+        assert env.outcomes()[i] == info["outcome"][i]
+        np.testing.assert_array_equal(info["outcome"] != 0, ended)
+        idx, states = env.final_states()
+        assert states.shape == (len(idx), 12) and np.isfinite(states).all()
+    assert seen > 0
+
+
+# ---- Stable-Baselines3 adapter ---------------------------------------------------------------------
+def test_sb3_adapter_contract():
+    n = 128
+    venv = otter_dock.SB3VecEnv(config=CASE3, num_envs=n, seed=9, threads=1)
+    assert venv.num_envs == n and venv.observation_space.shape == (10,) and venv.action_space.shape == (2,)
+    venv.seed(9)
+    obs = venv.reset()
+    assert obs.shape == (n, 10)
+    saw_terminal = False
+    for k in range(600):
+        venv.step_async(random_actions(n, k))
+        obs, rew, dones, infos = venv.step_wait()
+        assert obs.shape == (n, 10) and rew.shape == (n,) and dones.dtype == np.bool_
+        assert isinstance(infos, list) and len(infos) == n
+        for i in np.flatnonzero(dones):
+            inf = infos[i]
+            saw_terminal = True
+            assert inf["terminal_observation"].shape == (10,)
+            assert isinstance(inf["TimeLimit.truncated"], bool)
+            assert set(inf["episode"]) == {"r", "l", "t"}
+            assert inf["is_success"] == (inf["outcome"] == "docked")
+        for i in np.flatnonzero(~dones):
+            assert infos[i] == {}
+    assert saw_terminal
+    assert venv.get_attr("num_envs") == [n] * n and venv.env_is_wrapped(object) == [False] * n
+    with pytest.raises(RuntimeError):
+        venv.step_wait()
+    venv.close()
+
+
+# ---- evaluation from Python ------------------------------------------------------------------------
+def test_evaluate_scripted_docks_table_71():
+    s = otter_dock.evaluate("scripted", "thesis-7.1", config="case1")
+    assert s["suite"] == "thesis-7.1" and s["episodes"] == 5
+    assert s["outcomes"]["docked"] == 5 and s["policy_kind"] == "scripted"
+
+
+def test_evaluate_equals_otter_eval(tmp_path):
+    model = os.path.join(SRC, "models", "case3_dvl.pt")
+    tool = os.path.join(BUILD, "otter_eval")
+    if not (os.path.exists(model) and os.path.exists(tool)):
+        pytest.skip("no shipped policy or otter_eval")
+    py = otter_dock.evaluate(model, "random", episodes=200, seed=3)
+    subprocess.run([tool, "--policy", model, "--suite", "random", "--episodes", "200", "--seed", "3", "--threads", "1",
+                    "--no-plots", "--no-trajectories", "--out", str(tmp_path)], check=True, capture_output=True)
+    cli = json.load(open(tmp_path / "summary.json"))
+    for k in ("wall_s", "command"):
+        py.pop(k)
+        cli.pop(k)
+    assert py == cli
+    with pytest.raises(otter_dock.CheckpointError):
+        otter_dock.evaluate(str(tmp_path / "missing.pt"), "random")
+    with pytest.raises(otter_dock.EvalError):
+        otter_dock.evaluate("scripted", "no-such-suite")
