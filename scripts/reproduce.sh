@@ -29,8 +29,8 @@ threads="${THREADS:-2}"
 case "$policy" in
   case1)         recipe=(--config configs/case1.toml --total-steps 300000000);         suites=(thesis-7.1 random) ;;
   case2)         recipe=(--config configs/case2.toml --total-steps 200000000);         suites=(thesis-case2 random) ;;
-  case3_dvl)     recipe=(--config configs/case3_dvl.toml --total-steps 200000000);     suites=(thesis-7.2 current-grid random) ;;
-  case3_unknown) recipe=(--config configs/case3_unknown.toml --total-steps 200000000); suites=(thesis-7.2 current-grid random) ;;
+  case3_dvl)     recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005);     suites=(thesis-7.2 current-grid random) ;;
+  case3_unknown) recipe=(--config configs/case3_unknown.toml --total-steps 200000000 --set ppo.ent_coef=0.005); suites=(thesis-7.2 current-grid random) ;;
   *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown)" >&2; exit 2 ;;
 esac
 for s in "${seeds[@]}"; do
