@@ -49,8 +49,7 @@ void init_fleet(BatchState<T>& st, const TaskConfig& c, const OtterModel& md, st
 
 // A normalised action in [-1, 1] for env i, step k, propeller j.
 inline float random_action(std::uint64_t seed, int i, int k, int j) {
-  const rng::Stream s = rng::Stream::make(seed, static_cast<std::uint64_t>(i), 0, rng::kPolicy);
-  return static_cast<float>(s.uniform(2 * static_cast<std::uint64_t>(k) + j, -1.0, 1.0));
+  return rng::random_action(seed, static_cast<std::uint64_t>(i), static_cast<std::uint64_t>(k), j);
 }
 
 // `steps` rows of N x 2 interleaved normalised actions (what VecEnv::step takes).

@@ -19,6 +19,7 @@
 #include "otter/config.hpp"
 #include "otter/docking_env.hpp"
 #include "otter/eval.hpp"
+#include "otter/rng.hpp"
 #include "otter_rl/eval_policy.hpp"
 #include "otter_rl/threads.hpp"
 
@@ -57,9 +58,8 @@ py::array view(const T* ptr, py::ssize_t rows, py::ssize_t cols, py::handle owne
 void step(DockingEnv& env, const py::array& actions) {
   const py::ssize_t n = env.num_envs(), A = env.act_dim();
   if (actions.ndim() != 2 || actions.shape(0) != n || actions.shape(1) != A)
-    throw py::value_error("actions must have shape (" + std::to_string(n) + ", " + std::to_string(A) + ") (num_envs, 2), got " +
-                          std::string(py::str(py::tuple(py::cast(std::vector<py::ssize_t>(
-                              actions.shape(), actions.shape() + actions.ndim()))))));
+    throw py::value_error("actions must have shape (" + std::to_string(n) + ", " + std::to_string(A) +
+                          ") (num_envs, 2), got " + std::string(py::str(actions.attr("shape"))));
   const bool f32 = actions.dtype().is(py::dtype::of<float>());
   if (!f32 && !actions.dtype().is(py::dtype::of<double>()))
     throw py::value_error("actions must be float32 or float64, got " + std::string(py::str(actions.dtype())));
@@ -223,6 +223,14 @@ PYBIND11_MODULE(_core, m) {
     outcomes.emplace_back(otter::to_string(static_cast<otter::Outcome>(k)));
   m.attr("REWARD_TERMS") = terms;
   m.attr("OUTCOMES") = outcomes;
+  m.def("random_actions", [](std::uint64_t seed, int num_envs, std::uint64_t step) {
+        py::array_t<float> a({static_cast<py::ssize_t>(num_envs), static_cast<py::ssize_t>(2)});
+        auto m2 = a.mutable_unchecked<2>();
+        for (int i = 0; i < num_envs; ++i)
+          for (int j = 0; j < 2; ++j) m2(i, j) = otter::rng::random_action(seed, static_cast<std::uint64_t>(i), step, j);
+        return a;
+      }, py::arg("seed"), py::arg("num_envs"), py::arg("step"),
+      "(num_envs, 2) float32: the actions of otter_rollout's random policy at control step `step`");
   m.def("evaluate", &evaluate, py::arg("policy"), py::arg("suite"), py::arg("configs"), py::arg("overrides"),
         py::arg("seed"), py::arg("episodes"), py::arg("stochastic"), py::arg("threads"));
 }

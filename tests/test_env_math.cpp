@@ -358,9 +358,8 @@ TEST(DockingEnvFast, RewardTermsFollowTheFormulasOnTheTrueState) {
   int checked = 0;
   for (int k = 0; k < 300; ++k) {
     for (int i = 0; i < n; ++i) {
-      const rng::Stream s = rng::Stream::make(3, i, 0, rng::kPolicy);
-      act[2 * i] = static_cast<float>(s.uniform(2 * k, -1, 1));
-      act[2 * i + 1] = static_cast<float>(s.uniform(2 * k + 1, -1, 1));
+      act[2 * i] = rng::random_action(3, i, k, 0);
+      act[2 * i + 1] = rng::random_action(3, i, k, 1);
     }
     std::vector<int> steps_before(n);
     for (int i = 0; i < n; ++i) steps_before[i] = env.episode_step(i);

@@ -135,9 +135,8 @@ int run_env(const EnvArgs& a) {
   for (int k = 0; k < a.steps; ++k) {
     if (a.policy == "random") {
       for (int i = 0; i < a.envs; ++i) {
-        const auto s = otter::rng::Stream::make(a.seed, static_cast<std::uint64_t>(i), 0, otter::rng::kPolicy);
-        actions[2 * i] = static_cast<float>(s.uniform(2 * static_cast<std::uint64_t>(k), -1.0, 1.0));
-        actions[2 * i + 1] = static_cast<float>(s.uniform(2 * static_cast<std::uint64_t>(k) + 1, -1.0, 1.0));
+        actions[2 * i] = otter::rng::random_action(a.seed, static_cast<std::uint64_t>(i), static_cast<std::uint64_t>(k), 0);
+        actions[2 * i + 1] = otter::rng::random_action(a.seed, static_cast<std::uint64_t>(i), static_cast<std::uint64_t>(k), 1);
       }
     }
     env.step(actions.data(), actions.size());

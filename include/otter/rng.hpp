@@ -79,4 +79,11 @@ struct Stream {
   }
 };
 
+// The project's reproducible random policy (otter_rollout --policy random, the benchmarks, tests):
+// the normalised command in [-1, 1) of propeller j (0 left, 1 right) of env `env` at control step
+// `step`, from the stream (seed, env, 0, kPolicy), draw 2 step + j.
+inline float random_action(std::uint64_t seed, std::uint64_t env, std::uint64_t step, int j) {
+  return static_cast<float>(Stream::make(seed, env, 0, kPolicy).uniform(2 * step + static_cast<std::uint64_t>(j), -1.0, 1.0));
+}
+
 }  // namespace otter::rng

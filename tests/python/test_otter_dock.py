@@ -11,37 +11,6 @@ import otter_dock
 SRC = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 BUILD = os.environ.get("OTTER_BUILD_DIR", os.path.join(SRC, "build"))
 CASE3 = os.path.join(SRC, "configs", "case3_dvl.toml")
-M64 = (1 << 64) - 1
-
-
-# ---- the C++ side's counter-based random actions (otter/rng.hpp), exactly -----------------------
-def _mix64(z):
-    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & M64
-    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & M64
-    return z ^ (z >> 31)
-
-
-def _stream(seed, env, episode, purpose):
-    k = _mix64((seed + 0x9E3779B97F4A7C15) & M64)
-    k = _mix64(k ^ ((env * 0xD1B54A32D192ED03 + 0x8CB92BA72F3D8DD7) & M64))
-    k = _mix64(k ^ ((episode * 0xAEF17502108EF2D9 + 0x2545F4914F6CDD1D) & M64))
-    return _mix64(k ^ ((purpose * 0xF1357AEA2E62A9C5 + 0x3C6EF372FE94F82B) & M64))
-
-
-def _uniform(key, counter, lo, hi):
-    b = _mix64(key ^ _mix64((counter * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019) & M64))
-    return lo + (hi - lo) * ((b >> 11) * 2.0 ** -53)
-
-
-def rollout_actions(seed, n, steps):
-    """otter_rollout env --policy random's actions: (steps, n, 2) float32."""
-    keys = [_stream(seed, i, 0, 3) for i in range(n)]  # rng::kPolicy = 3
-    a = np.empty((steps, n, 2), dtype=np.float32)
-    for k in range(steps):
-        for i in range(n):
-            a[k, i, 0] = _uniform(keys[i], 2 * k, -1.0, 1.0)
-            a[k, i, 1] = _uniform(keys[i], 2 * k + 1, -1.0, 1.0)
-    return a
 
 
 def random_actions(n, seed=0):
@@ -63,10 +32,9 @@ def test_observations_rewards_and_flags_equal_the_cpp_env(tmp_path):
     obs, _ = env.reset(seed=seed)
     rows = ref[ref[:, 0] == 0]
     np.testing.assert_array_equal(obs, rows[:, 2:2 + d].astype(np.float32))
-    acts = rollout_actions(seed, n, steps)
     ended = 0
     for k in range(steps):
-        obs, rew, term, trunc, info = env.step(acts[k])
+        obs, rew, term, trunc, info = env.step(otter_dock._core.random_actions(seed, n, k))
         rows = ref[ref[:, 0] == k + 1]
         np.testing.assert_array_equal(obs, rows[:, 2:2 + d].astype(np.float32), err_msg=f"step {k + 1}")
         np.testing.assert_array_equal(rew, rows[:, 2 + d].astype(np.float32))
