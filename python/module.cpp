@@ -11,9 +11,11 @@
 #include <pybind11/stl.h>
 
 #include <cstdint>
+#include <cstring>
 #include <memory>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "otter/config.hpp"
@@ -31,11 +33,7 @@ namespace {
 // The config of a Python env: task files merged in order, then "table.key=value" overrides. An
 // empty list of files means the built-in defaults (case 3 with measured current).
 otter::TaskConfig make_task(const std::vector<std::string>& files, const std::vector<std::string>& sets) {
-  otter::RunConfig cfg;
-  if (!files.empty()) cfg = otter::load_run_config_files(files);
-  for (const std::string& s : sets) otter::apply_override(cfg, s);
-  otter::validate(cfg);
-  return cfg.task;
+  return otter::rl::resolve_config(otter::RunConfig{}, files, sets).task;
 }
 
 // A numpy view of `count` x `cols` elements at `ptr`, owned by `owner` (the env).
@@ -126,13 +124,43 @@ py::array final_states(const DockingEnv& env) {
   return a;
 }
 
-// A suite run of otter_eval (same policy and config resolution, same runner, same summary.json),
-// returned as its JSON text.
-std::string evaluate(const std::string& policy, const std::string& suite_name, const std::vector<std::string>& configs,
-                     const std::vector<std::string>& sets, std::uint64_t seed, int episodes, bool stochastic,
-                     int threads) {
-  otter::rl::configure_threads(1);  // LibTorch one thread per op, as in otter_eval
-  otter::rl::EvalSetup setup = otter::rl::prepare_evaluation(policy, configs, sets, stochastic);
+// A Python callable as an evaluation policy: fn(obs) -> actions, called with an (n, obs_dim)
+// float32 array of raw observations (a fresh array each call, n = the episodes still running) and
+// returning anything numpy turns into (n, 2) floats in [-1, 1] (the env clips and counts the rest,
+// as for any policy). Deterministic as far as fn is. The runner calls it from the calling thread,
+// one batch per control step; it takes the GIL for the call only.
+class CallablePolicy final : public otter::eval::Policy {
+ public:
+  CallablePolicy(py::object fn, std::string name, int obs_dim) : fn_(std::move(fn)), name_(std::move(name)), d_(obs_dim) {}
+  std::string name() const override { return name_; }
+  int obs_dim() const override { return d_; }
+  void act(const float* obs, int n, float* actions, const std::uint64_t* /*keys*/) override {
+    py::gil_scoped_acquire gil;
+    py::array_t<float> o({static_cast<py::ssize_t>(n), static_cast<py::ssize_t>(d_)});
+    std::memcpy(o.mutable_data(), obs, sizeof(float) * static_cast<std::size_t>(n) * d_);
+    py::object r = fn_(o);
+    using F32 = py::array_t<float, py::array::c_style | py::array::forcecast>;
+    F32 a = F32::ensure(r);
+    if (!a) {
+      PyErr_Clear();
+      throw py::value_error("policy '" + name_ + "' returned " + std::string(py::str(py::type::of(r))) +
+                            ", expected an array of shape (" + std::to_string(n) + ", 2)");
+    }
+    if (a.ndim() != 2 || a.shape(0) != n || a.shape(1) != 2)
+      throw py::value_error("policy '" + name_ + "' returned shape " + std::string(py::str(a.attr("shape"))) +
+                            ", expected (" + std::to_string(n) + ", 2) (one row per observation)");
+    std::memcpy(actions, a.data(), sizeof(float) * 2 * static_cast<std::size_t>(n));
+  }
+
+ private:
+  py::object fn_;
+  std::string name_;
+  int d_;
+};
+
+// Run `suite_name` with setup's policy and config; summary.json's text.
+std::string run_evaluation(otter::rl::EvalSetup& setup, const std::string& suite_name, std::uint64_t seed,
+                           int episodes, int threads) {
   const otter::TaskConfig& task = setup.cfg.task;
   otter::eval::SuiteOptions so;
   so.seed = seed;
@@ -153,6 +181,33 @@ std::string evaluate(const std::string& policy, const std::string& suite_name, c
   setup.info.threads = threads;
   setup.info.command_line = "otter_dock.evaluate";
   return otter::eval::summary_json(setup.info, otter::eval::summarize(suite, r.episodes), r);
+}
+
+// A suite run of otter_eval (same policy and config resolution, same runner, same summary.json),
+// returned as its JSON text.
+std::string evaluate(const std::string& policy, const std::string& suite_name, const std::vector<std::string>& configs,
+                     const std::vector<std::string>& sets, std::uint64_t seed, int episodes, bool stochastic,
+                     int threads) {
+  otter::rl::configure_threads(1);  // LibTorch one thread per op, as in otter_eval
+  otter::rl::EvalSetup setup = otter::rl::prepare_evaluation(policy, configs, sets, stochastic);
+  return run_evaluation(setup, suite_name, seed, episodes, threads);
+}
+
+// The same with a Python callable as the policy (config: the files and overrides, else the
+// built-in defaults).
+std::string evaluate_callable(py::object fn, const std::string& name, const std::string& suite_name,
+                              const std::vector<std::string>& configs, const std::vector<std::string>& sets,
+                              std::uint64_t seed, int episodes, int threads) {
+  otter::rl::EvalSetup setup;
+  setup.cfg = otter::rl::resolve_config(otter::RunConfig{}, configs, sets);
+  const int d = otter::task::TaskConstants::from(setup.cfg.task).obs_dim();
+  setup.policy = std::make_unique<CallablePolicy>(std::move(fn), name, d);
+  setup.info.policy = name;
+  setup.info.policy_kind = "python";
+  setup.info.deterministic = true;
+  setup.info.config_toml = otter::to_toml(setup.cfg.task);
+  setup.info.config_name = setup.cfg.task.name;
+  return run_evaluation(setup, suite_name, seed, episodes, threads);
 }
 
 }  // namespace
@@ -233,4 +288,6 @@ PYBIND11_MODULE(_core, m) {
       "(num_envs, 2) float32: the actions of otter_rollout's random policy at control step `step`");
   m.def("evaluate", &evaluate, py::arg("policy"), py::arg("suite"), py::arg("configs"), py::arg("overrides"),
         py::arg("seed"), py::arg("episodes"), py::arg("stochastic"), py::arg("threads"));
+  m.def("evaluate_callable", &evaluate_callable, py::arg("fn"), py::arg("name"), py::arg("suite"), py::arg("configs"),
+        py::arg("overrides"), py::arg("seed"), py::arg("episodes"), py::arg("threads"));
 }

@@ -316,14 +316,24 @@ class SB3VecEnv:
 
 
 def evaluate(policy, suite="random", config=None, overrides=None, seed=1, episodes=None, stochastic=False,
-             threads=1):
+             threads=1, name=None):
     """Run an otter_eval suite and return its summary.json as a dict.
 
     policy: a checkpoint path (e.g. "models/case3_dvl.pt", its stored config is used unless
-    config is given) or "scripted" (the line-of-sight baseline; give its config). suite:
-    thesis-7.1, thesis-case2, thesis-7.2, current-grid or random. episodes: the random suite's
-    size (default 1000). Same runner and numbers as `otter_eval --policy P --suite S --seed N`.
+    config is given), "scripted" (the line-of-sight baseline; give its config), or a Python
+    callable fn(obs) -> actions: obs an (n, obs_dim) float32 array of raw observations of the
+    episodes still running, actions anything of shape (n, 2) in [-1, 1] (give its config; `name`
+    labels it in the summary). suite: thesis-7.1, thesis-case2, thesis-7.2, current-grid or
+    random. episodes: the random suite's size (default 1000). Same runner and numbers as
+    `otter_eval --policy P --suite S --seed N`.
     """
-    text = _core.evaluate(os.fspath(policy), suite, _config_list(config), _override_list(overrides), int(seed),
-                          int(episodes or 0), bool(stochastic), int(threads))
+    if callable(policy):
+        if stochastic:
+            raise ValueError("stochastic=True applies to checkpoints; a callable draws its own noise")
+        label = name or getattr(policy, "__name__", type(policy).__name__)
+        text = _core.evaluate_callable(policy, str(label), suite, _config_list(config), _override_list(overrides),
+                                       int(seed), int(episodes or 0), int(threads))
+    else:
+        text = _core.evaluate(os.fspath(policy), suite, _config_list(config), _override_list(overrides), int(seed),
+                              int(episodes or 0), bool(stochastic), int(threads))
     return json.loads(text)

@@ -225,3 +225,44 @@ def test_evaluate_equals_otter_eval(tmp_path):
         otter_dock.evaluate(str(tmp_path / "missing.pt"), "random")
     with pytest.raises(otter_dock.EvalError):
         otter_dock.evaluate("scripted", "no-such-suite")
+
+
+def test_evaluate_a_python_callable():
+    seen = []
+
+    def full_ahead(obs):
+        seen.append((obs.shape, obs.dtype))
+        return np.ones((obs.shape[0], 2))  # float64: converted
+
+    s = otter_dock.evaluate(full_ahead, "thesis-7.1", config="case1")
+    assert s["policy"] == "full_ahead" and s["policy_kind"] == "python" and s["episodes"] == 5
+    # Straight on at full thrust from x0 >= 5 m, heading for the dock: nothing stops at the dock.
+    assert s["outcomes"]["docked"] == 0 and sum(s["outcomes"].values()) == 5
+    d = otter_dock.DockingVecEnv(config="case1", num_envs=1).single_observation_space.shape[0]
+    assert seen[0] == ((5, d), np.float32)
+    assert all(shape[1] == d and 1 <= shape[0] <= 5 for shape, _ in seen)
+    assert seen[-1][0][0] < 5  # the batch shrinks as episodes end
+    # Deterministic: the same callable gives the same summary.
+    again = otter_dock.evaluate(full_ahead, "thesis-7.1", config="case1")
+    for k in ("wall_s",):
+        s.pop(k)
+        again.pop(k)
+    assert s == again
+
+
+def test_evaluate_callable_errors():
+    with pytest.raises(ValueError, match=r"returned shape \(5,\), expected \(5, 2\)"):
+        otter_dock.evaluate(lambda obs: np.zeros(obs.shape[0]), "thesis-7.1", config="case1", name="flat")
+    with pytest.raises(ValueError, match="expected an array of shape"):
+        otter_dock.evaluate(lambda obs: "ahead", "thesis-7.1", config="case1")
+
+    class Boom(RuntimeError):
+        pass
+
+    def boom(obs):
+        raise Boom("policy failed")
+
+    with pytest.raises(Boom, match="policy failed"):
+        otter_dock.evaluate(boom, "thesis-7.1", config="case1")
+    with pytest.raises(ValueError, match="stochastic"):
+        otter_dock.evaluate(boom, "thesis-7.1", config="case1", stochastic=True)

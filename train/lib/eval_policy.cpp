@@ -1,6 +1,7 @@
 // The policy's part of a checkpoint, DeterministicPolicy and CheckpointPolicy: see eval_policy.hpp.
 #include "otter_rl/eval_policy.hpp"
 
+#include <utility>
 #include <vector>
 
 #include "otter/rng.hpp"
@@ -127,6 +128,14 @@ void CheckpointPolicy::act(const float* obs, int n, float* actions, const std::u
   }
 }
 
+RunConfig resolve_config(RunConfig base, const std::vector<std::string>& configs,
+                         const std::vector<std::string>& sets) {
+  if (!configs.empty()) base = load_run_config_files(configs);
+  for (const std::string& s : sets) apply_override(base, s);
+  validate(base);
+  return base;
+}
+
 EvalSetup prepare_evaluation(const std::string& policy, const std::vector<std::string>& configs,
                              const std::vector<std::string>& sets, bool stochastic) {
   EvalSetup e;
@@ -140,9 +149,7 @@ EvalSetup prepare_evaluation(const std::string& policy, const std::vector<std::s
     e.info.policy_global_step = cp->global_step();
     e.policy = std::move(cp);
   }
-  if (!configs.empty()) e.cfg = load_run_config_files(configs);
-  for (const std::string& s : sets) apply_override(e.cfg, s);
-  validate(e.cfg);
+  e.cfg = resolve_config(std::move(e.cfg), configs, sets);
   if (!e.policy) e.policy = std::make_unique<otter::eval::ScriptedPolicy>(e.cfg.task);
   e.info.deterministic = !stochastic || policy == "scripted";
   e.info.config_toml = to_toml(e.cfg.task);

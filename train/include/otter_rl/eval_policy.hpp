@@ -94,6 +94,12 @@ class CheckpointPolicy final : public otter::eval::Policy {
   torch::Tensor std_;  // exp(log_std), (act_dim) float32
 };
 
+// A run's config from `base` (a checkpoint's stored config, or the built-in defaults): replaced by
+// `configs` merged in order when given, then the `sets` overrides ("table.key=value"); validated.
+// Throws ConfigError.
+RunConfig resolve_config(RunConfig base, const std::vector<std::string>& configs,
+                         const std::vector<std::string>& sets);
+
 // What otter_eval and the Python module evaluate: `policy` is "scripted" (the line-of-sight
 // baseline, otter/eval/policy.hpp) or a checkpoint path. The config is the checkpoint's stored one,
 // or `configs` merged in order when given (required for "scripted" unless the built-in defaults
