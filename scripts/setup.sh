@@ -10,6 +10,7 @@ PACKAGES=(
   libtorch-dev libopenblas0-openmp   # LibTorch with an optimised BLAS (reference BLAS is ~10x slower)
   python3 python3-matplotlib          # plots written by otter_eval (optional at run time)
   python3-dev pybind11-dev python3-numpy python3-pytest   # the otter_dock Python module and its tests
+  python3-torch                       # examples/python/ppo_torch.py (PyTorch, same 1.13 as libtorch-dev)
 )
 
 missing=()
