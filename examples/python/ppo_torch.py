@@ -14,8 +14,8 @@ return, truncated episodes bootstrapped from V(final observation). The entropy b
 the case-3 recipe's (scripts/reproduce.sh).
 
 Needs Debian's python3-torch (`apt-get install python3-torch`) and the module built by
-scripts/build.sh. The PyTorch and env thread counts default to the machine's cores and one env
-thread (the env step is ~1 % of an iteration).
+scripts/build.sh. One PyTorch thread and one env thread by default (the env step is ~1 % of an
+iteration; on a shared 2-core machine, PyTorch's OpenMP threads spin against the other jobs).
 """
 import argparse
 import json
@@ -48,7 +48,8 @@ def parse_args():
     p.add_argument("--vf-coef", type=float, default=0.5)
     p.add_argument("--max-grad-norm", type=float, default=0.5)
     p.add_argument("--log-std-init", type=float, default=-0.5)
-    p.add_argument("--torch-threads", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--torch-threads", type=int, default=1,
+                   help="PyTorch threads (1: on a shared 2-core machine more threads spin against each other)")
     p.add_argument("--env-threads", type=int, default=1)
     p.add_argument("--eval-every", type=int, default=20, help="iterations between held-out evaluations (0: none)")
     p.add_argument("--eval-episodes", type=int, default=1000)
