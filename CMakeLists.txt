@@ -8,6 +8,13 @@ option(OTTER_BUILD_BENCH "Build the Google Benchmark suite" ON)
 option(OTTER_WITH_TORCH "Build the LibTorch learner, otter_train and otter_eval" ON)
 option(OTTER_PYTHON "Build the otter_dock Python module (pybind11; needs OTTER_WITH_TORCH)" ON)
 option(OTTER_VEC_REPORT "Print GCC's vectorisation report for the dynamics kernel" OFF)
+option(OTTER_FUZZ "Build the libFuzzer targets instead of the tools (clang; scripts/fuzz.sh)" OFF)
+if(OTTER_FUZZ)
+  # Every project file instrumented for coverage, with ASan and UBSan (a UB finding aborts).
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+                      -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+endif()
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -62,7 +69,8 @@ pkg_check_modules(TOMLPP REQUIRED IMPORTED_TARGET tomlplusplus)
 # only AVX-512's masked instructions could if-convert them, and on AVX2 machines the env step's lane
 # loops stayed scalar: 3.5 M instead of ~30 M env-steps/s (docs/performance.md).
 add_library(otter_options INTERFACE)
-target_compile_options(otter_options INTERFACE -Wall -Wextra -Wno-unused-parameter -Wno-maybe-uninitialized -ffp-contract=fast
+target_compile_options(otter_options INTERFACE -Wall -Wextra -Wno-unused-parameter $<$<CXX_COMPILER_ID:GNU>:-Wno-maybe-uninitialized>
+                       $<$<CXX_COMPILER_ID:Clang>:-Wno-bitwise-instead-of-logical> -ffp-contract=fast
                        -fno-trapping-math
                        $<$<BOOL:${OTTER_NATIVE}>:-march=native>)
 target_compile_definitions(otter_options INTERFACE OTTER_SHARED_DIR="${OTTER_SHARED_DIR}"
@@ -171,6 +179,53 @@ if(OTTER_BUILD_TESTS)
              ${CMAKE_CURRENT_SOURCE_DIR}/tests/python)
     set_tests_properties(python.otter_dock PROPERTIES TIMEOUT 900
                          ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;OTTER_BUILD_DIR=${CMAKE_BINARY_DIR}")
+  endif()
+endif()
+
+# ---- Fuzz targets (fuzz/fuzz_*.cpp) -------------------------------------------------------------
+# With clang and -DOTTER_FUZZ=ON (scripts/fuzz.sh): libFuzzer binaries with ASan and UBSan.
+# Otherwise, with the tests: replay_<target> programs that run the committed corpus and regression
+# inputs under ctest (fuzz.replay.<target>), so every input once found stays checked by CI.
+file(GLOB OTTER_FUZZ_TARGETS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/fuzz_*.cpp)
+if(OTTER_FUZZ OR OTTER_BUILD_TESTS)
+  foreach(src ${OTTER_FUZZ_TARGETS})
+    get_filename_component(name ${src} NAME_WE)
+    if(name STREQUAL "fuzz_checkpoint" AND NOT OTTER_WITH_TORCH)
+      continue()
+    endif()
+    if(OTTER_FUZZ)
+      set(exe ${name})
+      add_executable(${exe} ${src})
+      target_link_options(${exe} PRIVATE -fsanitize=fuzzer)
+    else()
+      set(exe replay_${name})
+      add_executable(${exe} ${src} fuzz/replay_main.cpp)
+    endif()
+    target_link_libraries(${exe} PRIVATE otter_core otter_options)
+    if(name STREQUAL "fuzz_checkpoint")
+      target_link_libraries(${exe} PRIVATE otter_rl)
+    endif()
+    if(NOT OTTER_FUZZ)
+      # Seed corpora: fuzz/corpus/<target>, plus the tree's own files of that format.
+      set(inputs ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/corpus/${name})
+      if(name STREQUAL "fuzz_config")
+        list(APPEND inputs ${CMAKE_CURRENT_SOURCE_DIR}/configs)
+      endif()
+      if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/regressions/${name})
+        list(APPEND inputs ${CMAKE_CURRENT_SOURCE_DIR}/fuzz/regressions/${name})
+      endif()
+      add_test(NAME fuzz.replay.${name} COMMAND ${exe} ${inputs})
+      set_tests_properties(fuzz.replay.${name} PROPERTIES TIMEOUT 300)
+    endif()
+  endforeach()
+  if(OTTER_WITH_TORCH AND NOT OTTER_FUZZ)
+    add_executable(otter_fuzz_seeds fuzz/make_seeds.cpp)
+    target_link_libraries(otter_fuzz_seeds PRIVATE otter_rl otter_options)
+  endif()
+endif()
+if(OTTER_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "OTTER_FUZZ needs clang (CXX=clang++; scripts/fuzz.sh sets it)")
   endif()
 endif()
 

@@ -11,6 +11,8 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
+#include <limits>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -293,4 +295,82 @@ TEST(EvalCheckpoint, ShippedPoliciesHoldTheirReportedResults) {
     EXPECT_GE(docked, r.docked - 1) << r.model << " " << r.suite << "\n" << c.output;
     fs::remove_all(d);
   }
+}
+
+// A checkpoint whose meta.* entries or weights no trainer could have written is refused with a
+// CheckpointError naming the entry, before any network is built from it (found by fuzzing:
+// fuzz/fuzz_checkpoint.cpp; LibTorch's own errors were c10::Error or std::out_of_range).
+TEST(EvalCheckpoint, ImpossibleEntriesAreRefusedByName) {
+  configure_threads(1);
+  const TensorDict good = load_tensors(trained_checkpoint());
+  EXPECT_NO_THROW(DeterministicPolicy::from_tensors(good, "good"));
+  struct Case {
+    const char* key;
+    torch::Tensor value;
+    const char* says;
+  };
+  const std::vector<Case> cases = {
+      {"meta.obs_dim", torch::tensor({10, 10}, torch::kInt64), "meta.obs_dim must be one integer"},
+      {"meta.obs_dim", int_tensor(-3), "meta.obs_dim = -3 is outside"},
+      {"meta.act_dim", torch::tensor(2.0, torch::kFloat64), "meta.act_dim must be one integer"},
+      {"meta.actor_hidden", torch::tensor({64, 0}, torch::kInt64), "meta.actor_hidden has a layer width 0"},
+      {"meta.critic_hidden", torch::tensor({60000, 60000}, torch::kInt64), "more than 50000000"},
+      {"meta.activation", bytes_to_tensor("sigmoid"), "meta.activation is \"sigmoid\""},
+      {"meta.activation", int_tensor(1), "meta.activation must be a 1-d uint8 tensor"},
+      {"meta.obs_clip", torch::tensor(0.0, torch::kFloat64), "meta.obs_clip must be > 0"},
+      {"meta.norm_obs", int_tensor(7), "meta.norm_obs = 7 is outside [0, 1]"},
+      {"progress.global_step", int_tensor(-1), "progress.global_step = -1"},
+  };
+  for (const Case& c : cases) {
+    TensorDict d = good;
+    d[c.key] = c.value;
+    try {
+      DeterministicPolicy::from_tensors(d, "bad.pt");
+      ADD_FAILURE() << c.key << ": accepted";
+    } catch (const CheckpointError& e) {
+      EXPECT_NE(std::string(e.what()).find(c.says), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find("bad.pt"), std::string::npos) << e.what();
+    }
+  }
+  // Non-finite weights or normaliser statistics, and a negative variance.
+  for (const std::string key : {"model.actor.0.weight", "obs_rms.mean"}) {
+    TensorDict d = good;
+    d[key] = d.at(key).clone();
+    d[key].view(-1)[0] = std::numeric_limits<float>::quiet_NaN();
+    EXPECT_THROW(
+        {
+          try {
+            DeterministicPolicy::from_tensors(d, "bad.pt");
+          } catch (const CheckpointError& e) {
+            EXPECT_NE(std::string(e.what()).find(key + "' has non-finite values"), std::string::npos) << e.what();
+            throw;
+          }
+        },
+        CheckpointError);
+  }
+  TensorDict d = good;
+  d["obs_rms.var"] = -d.at("obs_rms.var");
+  EXPECT_THROW(DeterministicPolicy::from_tensors(d, "bad.pt"), CheckpointError);
+}
+
+// What LibTorch's unpickler throws on a corrupt archive that passes the checksum is a
+// CheckpointError too (fuzz/regressions/fuzz_checkpoint holds the input that threw std::out_of_range).
+TEST(EvalCheckpoint, ACorruptArchiveBehindAValidChecksumIsACheckpointError) {
+  configure_threads(1);
+  std::ifstream in(trained_checkpoint(), std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::string payload = bytes.substr(0, bytes.size() - 24);
+  int refused = 0;
+  for (std::size_t at = 100; at < payload.size(); at += payload.size() / 50) {
+    std::string p = payload;
+    p[at] = static_cast<char>(p[at] ^ 0x5a);
+    try {
+      const TensorDict d = decode_tensors(seal_payload(p), "flipped.pt");
+      (void)DeterministicPolicy::from_tensors(d, "flipped.pt");
+    } catch (const CheckpointError&) {
+      ++refused;
+    }
+  }
+  EXPECT_GT(refused, 0);
+  EXPECT_EQ(seal_payload(payload), bytes);  // seal_payload is encode_tensors' trailer
 }

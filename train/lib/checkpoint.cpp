@@ -57,7 +57,10 @@ std::string encode_tensors(const TensorDict& tensors) {
   for (const auto& [name, t] : tensors) ar.write(name, t.contiguous());
   std::ostringstream os;
   ar.save_to(os);
-  std::string bytes = std::move(os).str();
+  return seal_payload(std::move(os).str());
+}
+
+std::string seal_payload(std::string bytes) {
   const std::uint64_t n = bytes.size(), h = fnv1a64(bytes.data(), bytes.size());
   bytes.append(kMagic, sizeof kMagic);
   put_u64(bytes, n);
@@ -88,6 +91,10 @@ TensorDict decode_tensors(const std::string& bytes, const std::string& source) {
     }
   } catch (const c10::Error& e) {
     throw CheckpointError("checkpoint '" + source + "' could not be parsed: " + e.what_without_backtrace());
+  } catch (const std::exception& e) {
+    // LibTorch's unpickler also throws plain standard exceptions on some corrupt archives (e.g.
+    // std::out_of_range from a map lookup: fuzz/regressions/fuzz_checkpoint).
+    throw CheckpointError("checkpoint '" + source + "' could not be parsed: " + e.what());
   }
   return out;
 }

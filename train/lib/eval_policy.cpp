@@ -1,6 +1,8 @@
 // The policy's part of a checkpoint, DeterministicPolicy and CheckpointPolicy: see eval_policy.hpp.
 #include "otter_rl/eval_policy.hpp"
 
+#include <cmath>
+#include <limits>
 #include <utility>
 #include <vector>
 
@@ -16,6 +18,54 @@ torch::Tensor int_vec(const std::vector<int>& v) {
 std::vector<int> vec_int(const torch::Tensor& t) {
   auto c = t.to(torch::kInt64).contiguous();
   return std::vector<int>(c.data_ptr<std::int64_t>(), c.data_ptr<std::int64_t>() + c.numel());
+}
+
+// The meta.* entries, checked: CheckpointError naming the key unless of the right type and range.
+constexpr std::int64_t kMaxWidth = 1 << 16;  // obs/act dims and hidden widths (far above any real net)
+constexpr std::size_t kMaxLayers = 16;
+constexpr std::int64_t kMaxWeights = 50'000'000;  // actor + critic (200 MB of float32)
+
+std::int64_t meta_int(const TensorDict& d, const std::string& key, const std::string& source, std::int64_t lo,
+                      std::int64_t hi) {
+  const torch::Tensor& t = require_tensor(d, key, source);
+  if (t.numel() != 1 || !c10::isIntegralType(t.scalar_type(), /*includeBool=*/false))
+    throw CheckpointError("checkpoint '" + source + "': " + key + " must be one integer, got " +
+                          std::string(c10::toString(t.scalar_type())) + " of " + std::to_string(t.numel()) + " elements");
+  const std::int64_t v = t.reshape({}).to(torch::kInt64).item<std::int64_t>();
+  if (v < lo || v > hi)
+    throw CheckpointError("checkpoint '" + source + "': " + key + " = " + std::to_string(v) + " is outside [" +
+                          std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return v;
+}
+
+double meta_double(const TensorDict& d, const std::string& key, const std::string& source) {
+  const torch::Tensor& t = require_tensor(d, key, source);
+  if (t.numel() != 1 || !c10::isFloatingType(t.scalar_type()))
+    throw CheckpointError("checkpoint '" + source + "': " + key + " must be one floating-point number");
+  const double v = t.reshape({}).to(torch::kFloat64).item<double>();
+  if (!std::isfinite(v)) throw CheckpointError("checkpoint '" + source + "': " + key + " is not finite");
+  return v;
+}
+
+std::string meta_bytes(const TensorDict& d, const std::string& key, const std::string& source) {
+  const torch::Tensor& t = require_tensor(d, key, source);
+  if (t.scalar_type() != torch::kUInt8 || t.dim() != 1)
+    throw CheckpointError("checkpoint '" + source + "': " + key + " must be a 1-d uint8 tensor (text)");
+  return tensor_to_bytes(t);
+}
+
+std::vector<int> meta_widths(const TensorDict& d, const std::string& key, const std::string& source) {
+  const torch::Tensor& t = require_tensor(d, key, source);
+  if (t.dim() != 1 || static_cast<std::size_t>(t.numel()) > kMaxLayers ||
+      !c10::isIntegralType(t.scalar_type(), /*includeBool=*/false))
+    throw CheckpointError("checkpoint '" + source + "': " + key + " must be a 1-d integer tensor of at most " +
+                          std::to_string(kMaxLayers) + " layer widths");
+  std::vector<int> w = vec_int(t);
+  for (int x : w)
+    if (x < 1 || x > kMaxWidth)
+      throw CheckpointError("checkpoint '" + source + "': " + key + " has a layer width " + std::to_string(x) +
+                            " outside [1, " + std::to_string(kMaxWidth) + "]");
+  return w;
 }
 
 }  // namespace
@@ -45,7 +95,8 @@ const torch::Tensor& require_tensor(const TensorDict& d, const std::string& key,
 }
 
 void check_format_version(const TensorDict& d, const std::string& source) {
-  const auto v = tensor_int(require_tensor(d, "meta.format_version", source));
+  const auto v = meta_int(d, "meta.format_version", source, std::numeric_limits<std::int64_t>::min(),
+                          std::numeric_limits<std::int64_t>::max());
   if (v != kCheckpointFormatVersion)
     throw CheckpointError("checkpoint '" + source + "' has format version " + std::to_string(v) +
                           ", this build reads " + std::to_string(kCheckpointFormatVersion));
@@ -54,17 +105,34 @@ void check_format_version(const TensorDict& d, const std::string& source) {
 DeterministicPolicy::DeterministicPolicy(const NetSpec& spec, bool norm_obs, double obs_clip)
     : spec_(spec), model_(spec, 0), norm_(spec.obs_dim, norm_obs, obs_clip) {}
 
-DeterministicPolicy DeterministicPolicy::load(const std::string& path) {
-  const TensorDict d = load_tensors(path);
+DeterministicPolicy DeterministicPolicy::load(const std::string& path) { return from_tensors(load_tensors(path), path); }
+
+DeterministicPolicy DeterministicPolicy::from_tensors(const TensorDict& d, const std::string& path) {
   check_format_version(d, path);
   NetSpec s;
-  s.obs_dim = static_cast<int>(tensor_int(require_tensor(d, "meta.obs_dim", path)));
-  s.act_dim = static_cast<int>(tensor_int(require_tensor(d, "meta.act_dim", path)));
-  s.actor_hidden = vec_int(require_tensor(d, "meta.actor_hidden", path));
-  s.critic_hidden = vec_int(require_tensor(d, "meta.critic_hidden", path));
-  s.activation = tensor_to_bytes(require_tensor(d, "meta.activation", path));
-  DeterministicPolicy p(s, tensor_int(require_tensor(d, "meta.norm_obs", path)) != 0,
-                        require_tensor(d, "meta.obs_clip", path).item<double>());
+  s.obs_dim = static_cast<int>(meta_int(d, "meta.obs_dim", path, 1, kMaxWidth));
+  s.act_dim = static_cast<int>(meta_int(d, "meta.act_dim", path, 1, kMaxWidth));
+  s.actor_hidden = meta_widths(d, "meta.actor_hidden", path);
+  s.critic_hidden = meta_widths(d, "meta.critic_hidden", path);
+  s.activation = meta_bytes(d, "meta.activation", path);
+  if (s.activation != "tanh" && s.activation != "relu")
+    throw CheckpointError("checkpoint '" + path + "': meta.activation is \"" + s.activation +
+                          "\", expected \"tanh\" or \"relu\"");
+  // A foreign or corrupt file could name a network of any size: refuse more than any checkpoint's
+  // real tensors could hold before building it.
+  const auto weights = [&](const std::vector<int>& hidden, std::int64_t out) {
+    std::int64_t n = 0, prev = s.obs_dim;
+    for (int h : hidden) n += (prev + 1) * h, prev = h;
+    return n + (prev + 1) * out;
+  };
+  const std::int64_t n_weights = weights(s.actor_hidden, s.act_dim) + weights(s.critic_hidden, 1);
+  if (n_weights > kMaxWeights)
+    throw CheckpointError("checkpoint '" + path + "': its meta.* entries describe networks of " +
+                          std::to_string(n_weights) + " weights, more than " + std::to_string(kMaxWeights));
+  const double obs_clip = meta_double(d, "meta.obs_clip", path);
+  if (!(obs_clip > 0))
+    throw CheckpointError("checkpoint '" + path + "': meta.obs_clip must be > 0, got " + std::to_string(obs_clip));
+  DeterministicPolicy p(s, meta_int(d, "meta.norm_obs", path, 0, 1) != 0, obs_clip);
   // Same layout check as training, restricted to what evaluation needs.
   DictSpec expected;
   TensorDict mine;
@@ -77,10 +145,15 @@ DeterministicPolicy DeterministicPolicy::load(const std::string& path) {
     if (it != d.end()) got[k] = it->second;
   }
   check_layout(got, expected, path);
+  for (const auto& [k, v] : got)
+    if (!torch::isfinite(v).all().item<bool>())
+      throw CheckpointError("checkpoint '" + path + "': tensor '" + k + "' has non-finite values");
+  if ((got.at("obs_rms.var") < 0).any().item<bool>() || (got.at("obs_rms.count") < 0).any().item<bool>())
+    throw CheckpointError("checkpoint '" + path + "': the observation normaliser has a negative variance or count");
   load_policy_params(p.model_, d);
   p.norm_.load(d, "obs_rms");
-  p.config_toml_ = tensor_to_bytes(require_tensor(d, "meta.config_toml", path));
-  p.global_step_ = tensor_int(require_tensor(d, "progress.global_step", path));
+  p.config_toml_ = meta_bytes(d, "meta.config_toml", path);
+  p.global_step_ = meta_int(d, "progress.global_step", path, 0, std::numeric_limits<std::int64_t>::max());
   p.model_->eval();
   return p;
 }

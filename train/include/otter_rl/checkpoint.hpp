@@ -31,6 +31,9 @@ struct CheckpointError : std::runtime_error {
 // short, corrupted or foreign buffer; `source` names it in messages.
 std::string encode_tensors(const TensorDict& tensors);
 TensorDict decode_tensors(const std::string& bytes, const std::string& source);
+// An archive payload with its trailer (magic, size, FNV-1a checksum) appended: what encode_tensors
+// returns for the archive it wrote (for tools and fuzzing that make payloads themselves).
+std::string seal_payload(std::string payload);
 
 // Atomically replace `path` with `tensors` (see above). Throws CheckpointError.
 void save_tensors(const std::string& path, const TensorDict& tensors);

@@ -46,8 +46,11 @@ void check_format_version(const TensorDict& d, const std::string& source);
 // A trained policy for evaluation: the actor and the frozen observation normaliser of a checkpoint.
 class DeterministicPolicy {
  public:
-  // Throws CheckpointError.
+  // Throws CheckpointError (missing, corrupt or foreign file, wrong layout, meta.* entries of the
+  // wrong type or out of range, non-finite weights or normaliser statistics).
   static DeterministicPolicy load(const std::string& checkpoint_path);
+  // The same from a decoded checkpoint; `source` names it in messages.
+  static DeterministicPolicy from_tensors(const TensorDict& d, const std::string& source);
   // obs: batch x obs_dim raw observations (as the env gives them); writes batch x act_dim actions
   // clip(mean(normalise(obs)), -1, 1).
   void act(const float* obs, int batch, float* actions);
