@@ -90,6 +90,15 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/otter_rollout.cpp)
   target_link_libraries(otter_rollout PRIVATE otter_core otter_options CLI11::CLI11)
 endif()
 
+# ---- Exported policies on the boat (no LibTorch, Eigen or OpenMP): embedded/ -----------------
+# otter_policy: otter_policy.{h,cpp} run an exported policy (docs/export.md), C++17 and its
+# standard library only; otter_policy_writer.{h,cpp} write such policies (otter_export).
+add_library(otter_policy STATIC embedded/otter_policy.cpp embedded/otter_policy_writer.cpp)
+target_include_directories(otter_policy PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/embedded>
+                                               $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/otter_policy>)
+target_link_libraries(otter_policy PRIVATE otter_options)
+set_target_properties(otter_policy PROPERTIES POSITION_INDEPENDENT_CODE ON)
+
 # ---- Learner (LibTorch) ----------------------------------------------------------------------
 if(OTTER_WITH_TORCH)
   find_package(Torch REQUIRED)
@@ -156,6 +165,9 @@ if(OTTER_BUILD_TESTS)
     if(name STREQUAL "test_aos_env")  # checks the benchmark's AoS baseline (bench/aos_env.hpp)
       target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/bench)
     endif()
+    if(name STREQUAL "test_otter_policy")
+      target_link_libraries(${name} PRIVATE otter_policy)
+    endif()
     target_link_libraries(${name} PRIVATE otter_core otter_options GTest::gtest_main nlohmann_json::nlohmann_json
                           PkgConfig::TOMLPP)
     if(src MATCHES "/tests/rl/")
@@ -165,6 +177,10 @@ if(OTTER_BUILD_TESTS)
                                OTTER_TEST_DATA_DIR="${OTTER_TEST_DATA_DIR}")
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
   endforeach()
+  # The embedded library needs nothing but the C++17 standard library, without exceptions or RTTI.
+  add_test(NAME embedded.standalone_compile
+           COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fno-exceptions -fno-rtti -Wall -Wextra -Wpedantic -Werror
+                   -fsyntax-only ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.cpp)
   if(OTTER_PYTHON_BUILT)
     # The Python module's tests (pytest, Debian python3-pytest), one ctest entry.
     add_test(NAME python.otter_dock COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
