@@ -110,15 +110,39 @@ endif()
 if(OTTER_WITH_TORCH)
   add_library(otter_rl STATIC ${OTTER_RL_SOURCES})
   target_include_directories(otter_rl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/train/include)
-  target_link_libraries(otter_rl PUBLIC otter_core ${TORCH_LIBRARIES} PRIVATE otter_options)
+  target_link_libraries(otter_rl PUBLIC otter_core otter_policy ${TORCH_LIBRARIES} PRIVATE otter_options)
   set_target_properties(otter_rl PROPERTIES POSITION_INDEPENDENT_CODE ON)  # linked into the Python module
 
-  foreach(tool otter_train otter_eval)
+  foreach(tool otter_train otter_eval otter_export)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/train/${tool}.cpp)
       add_executable(${tool} train/${tool}.cpp)
       target_link_libraries(${tool} PRIVATE otter_rl otter_options CLI11::CLI11)
     endif()
   endforeach()
+  # otter_export writes the inference library's sources beside a policy: they are compiled into it
+  # (cmake/embedded_sources.cpp.in; editing them re-runs CMake).
+  file(READ ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.h OTTER_POLICY_H_TEXT)
+  file(READ ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.cpp OTTER_POLICY_CPP_TEXT)
+  configure_file(cmake/embedded_sources.cpp.in ${CMAKE_BINARY_DIR}/generated/otter_policy_sources.cpp @ONLY)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS
+               ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.h ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.cpp)
+  target_sources(otter_export PRIVATE ${CMAKE_BINARY_DIR}/generated/otter_policy_sources.cpp)
+
+  # models/case3_dvl.pt exported at build time into build/generated/policy/: the example loop with
+  # the policy compiled in from its header (control_loop_case3_dvl), the export tests and
+  # bench_policy use it.
+  set(OTTER_GENERATED_POLICY_DIR ${CMAKE_BINARY_DIR}/generated/policy)
+  set(OTTER_GENERATED_POLICY OFF)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/models/case3_dvl.pt)
+    add_custom_command(OUTPUT ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.h ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.bin
+                       COMMAND otter_export --policy ${CMAKE_CURRENT_SOURCE_DIR}/models/case3_dvl.pt
+                               --out ${OTTER_GENERATED_POLICY_DIR} --no-sources --check 1024
+                       DEPENDS otter_export ${CMAKE_CURRENT_SOURCE_DIR}/models/case3_dvl.pt
+                       COMMENT "Exporting models/case3_dvl.pt into ${OTTER_GENERATED_POLICY_DIR}")
+    add_custom_target(otter_generated_policy ALL
+                      DEPENDS ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.h ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.bin)
+    set(OTTER_GENERATED_POLICY ON)
+  endif()
   # The headline throughput command (not a Google Benchmark suite; built with or without the bench).
   add_executable(otter_bench bench/otter_bench.cpp)
   target_link_libraries(otter_bench PRIVATE otter_rl otter_options CLI11::CLI11)
@@ -167,6 +191,11 @@ if(OTTER_BUILD_TESTS)
     endif()
     if(name STREQUAL "test_otter_policy")
       target_link_libraries(${name} PRIVATE otter_policy)
+    endif()
+    if(name STREQUAL "test_export" AND OTTER_GENERATED_POLICY)  # reads the build-time export's header
+      target_include_directories(${name} PRIVATE ${OTTER_GENERATED_POLICY_DIR})
+      target_compile_definitions(${name} PRIVATE OTTER_GENERATED_POLICY_DIR="${OTTER_GENERATED_POLICY_DIR}")
+      add_dependencies(${name} otter_generated_policy)
     endif()
     target_link_libraries(${name} PRIVATE otter_core otter_options GTest::gtest_main nlohmann_json::nlohmann_json
                           PkgConfig::TOMLPP)

@@ -5,8 +5,6 @@
 
 namespace otter::rl {
 
-constexpr double kEps = 1e-8;
-
 RunningMeanStd::RunningMeanStd(int dim)
     : mean_(torch::zeros({dim}, torch::kFloat64)), var_(torch::ones({dim}, torch::kFloat64)) {}
 
@@ -44,7 +42,7 @@ ObsNormalizer::ObsNormalizer(int obs_dim, bool enabled, double clip)
 
 void ObsNormalizer::refresh() {
   mean_f_ = rms_.mean().to(torch::kFloat32);
-  inv_std_f_ = (rms_.var() + kEps).rsqrt().to(torch::kFloat32);
+  inv_std_f_ = (rms_.var() + kNormEps).rsqrt().to(torch::kFloat32);
 }
 
 void ObsNormalizer::update(const torch::Tensor& raw) {
@@ -86,7 +84,7 @@ void RewardScaler::scale(const float* reward, const std::uint8_t* terminated, co
   double* R = returns_.data_ptr<double>();
   for (int i = 0; i < n; ++i) R[i] = R[i] * gamma_ + reward[i];
   rms_.update(returns_);
-  const double inv = 1.0 / std::sqrt(rms_.var().item<double>() + kEps);
+  const double inv = 1.0 / std::sqrt(rms_.var().item<double>() + kNormEps);
   for (int i = 0; i < n; ++i) {
     out[i] = static_cast<float>(std::clamp(reward[i] * inv, -clip_, clip_));
     if (terminated[i] | truncated[i]) R[i] = 0.0;  // the env has already started a new episode

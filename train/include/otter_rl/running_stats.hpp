@@ -11,6 +11,9 @@
 
 namespace otter::rl {
 
+// The epsilon under the square root of both normalisers: x / sqrt(var + kNormEps).
+constexpr double kNormEps = 1e-8;
+
 // Mean and population variance of a stream of vectors, merged batch by batch with Chan et al.'s
 // parallel form of Welford's update. count starts at 1e-4 as in gym, so the first batch dominates.
 class RunningMeanStd {
@@ -31,7 +34,8 @@ class RunningMeanStd {
   double count_ = 1e-4;
 };
 
-// Observation normaliser: y = clip((x - mean) / sqrt(var + 1e-8), -clip, clip), float32.
+// Observation normaliser: y = clip((x - mean) / sqrt(var + kNormEps), -clip, clip), float32
+// (mean and 1 / sqrt(var + kNormEps) computed in float64, then rounded to float32).
 // During training, update() is called on every raw observation batch before it is normalised;
 // in evaluation the statistics are frozen (just don't call update()).
 class ObsNormalizer {
@@ -42,6 +46,7 @@ class ObsNormalizer {
   void normalize(const torch::Tensor& raw, torch::Tensor& out) const;
   torch::Tensor normalize(const torch::Tensor& raw) const;
   bool enabled() const { return enabled_; }
+  double clip() const { return clip_; }
   const RunningMeanStd& stats() const { return rms_; }
 
   void save(TensorDict& d, const std::string& prefix) const { rms_.save(d, prefix); }
