@@ -98,6 +98,9 @@ target_include_directories(otter_policy PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT
                                                $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/otter_policy>)
 target_link_libraries(otter_policy PRIVATE otter_options)
 set_target_properties(otter_policy PROPERTIES POSITION_INDEPENDENT_CODE ON)
+# The example control loop links the embedded library and nothing else.
+add_executable(control_loop examples/embedded/control_loop.cpp)
+target_link_libraries(control_loop PRIVATE otter_policy otter_options)
 
 # ---- Learner (LibTorch) ----------------------------------------------------------------------
 if(OTTER_WITH_TORCH)
@@ -141,6 +144,12 @@ if(OTTER_WITH_TORCH)
                        COMMENT "Exporting models/case3_dvl.pt into ${OTTER_GENERATED_POLICY_DIR}")
     add_custom_target(otter_generated_policy ALL
                       DEPENDS ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.h ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.bin)
+    add_executable(control_loop_case3_dvl examples/embedded/control_loop.cpp)
+    target_compile_definitions(control_loop_case3_dvl PRIVATE OTTER_POLICY_HEADER="case3_dvl.h"
+                               OTTER_POLICY_NAMESPACE=case3_dvl)
+    target_include_directories(control_loop_case3_dvl PRIVATE ${OTTER_GENERATED_POLICY_DIR})
+    target_link_libraries(control_loop_case3_dvl PRIVATE otter_policy otter_options)
+    add_dependencies(control_loop_case3_dvl otter_generated_policy)
     set(OTTER_GENERATED_POLICY ON)
   endif()
   # The headline throughput command (not a Google Benchmark suite; built with or without the bench).
@@ -191,6 +200,10 @@ if(OTTER_BUILD_TESTS)
     endif()
     if(name STREQUAL "test_otter_policy")
       target_link_libraries(${name} PRIVATE otter_policy)
+    endif()
+    if(name STREQUAL "test_otter_export_cli")  # builds an export directory with a plain compiler
+      target_compile_definitions(${name} PRIVATE OTTER_CXX_COMPILER="${CMAKE_CXX_COMPILER}")
+      add_dependencies(${name} otter_export control_loop)
     endif()
     if(name STREQUAL "test_export" AND OTTER_GENERATED_POLICY)  # reads the build-time export's header
       target_include_directories(${name} PRIVATE ${OTTER_GENERATED_POLICY_DIR})
