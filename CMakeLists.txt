@@ -252,14 +252,17 @@ endif()
 # ---- CMake package: cmake --install installs otter_core as OtterDock::core ---------------------
 # Headers (include/otter), the static library, the case files (share/otter-dock/configs) and
 # lib/cmake/OtterDock; another project does find_package(OtterDock REQUIRED) and links
-# OtterDock::core (examples/cpp_consumer). The library is compiled for this build's CPU
+# OtterDock::core (examples/cpp_consumer). The exported-policy library is OtterDock::policy
+# (include/otter_policy/, needs nothing else). The libraries are compiled for this build's CPU
 # (OTTER_NATIVE).
 include(CMakePackageConfigHelpers)
 set(OTTER_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/OtterDock)
 set_target_properties(otter_core PROPERTIES EXPORT_NAME core)
-install(TARGETS otter_core otter_options EXPORT OtterDockTargets
+set_target_properties(otter_policy PROPERTIES EXPORT_NAME policy)
+install(TARGETS otter_core otter_options otter_policy EXPORT OtterDockTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(DIRECTORY include/otter DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(FILES embedded/otter_policy.h embedded/otter_policy_writer.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/otter_policy)
 install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_DATADIR}/otter-dock/configs FILES_MATCHING PATTERN "*.toml")
 install(EXPORT OtterDockTargets NAMESPACE OtterDock:: DESTINATION ${OTTER_CMAKE_DIR})
 configure_package_config_file(cmake/OtterDockConfig.cmake.in ${CMAKE_BINARY_DIR}/OtterDockConfig.cmake

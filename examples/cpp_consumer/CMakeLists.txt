@@ -9,3 +9,6 @@ find_package(OtterDock 0.1 REQUIRED)
 add_executable(random_rollout random_rollout.cpp)
 target_link_libraries(random_rollout PRIVATE OtterDock::core)
 target_compile_definitions(random_rollout PRIVATE OTTER_CONFIG_DIR="${OtterDock_CONFIG_DIR}")
+# An exported policy on its own: OtterDock::policy needs nothing but the C++ standard library.
+add_executable(policy_tick policy_tick.cpp)
+target_link_libraries(policy_tick PRIVATE OtterDock::policy)
