@@ -7,6 +7,8 @@
 //   BM_Rollout/W       Trainer rollout + GAE with a zero-cost env (inference overhead), W workers
 //   BM_Iteration/W/E   a whole Trainer::iterate() on the real DockingEnv (case 3 DVL defaults),
 //                      W update workers, E env OpenMP threads
+//   BM_ActorOneObservation  DeterministicPolicy::act on one observation (models/case3_dvl.pt):
+//                      LibTorch's cost of a control tick, beside bench_policy's exported actor
 // items_per_second = env steps per second (BM_Inference: observations per second; BM_Epoch:
 // samples per second of one pass). Run: bench_ppo --benchmark_min_time=1
 #include <benchmark/benchmark.h>
@@ -14,9 +16,11 @@
 #include <ATen/CPUGeneratorImpl.h>
 
 #include <cmath>
+#include <filesystem>
 #include <memory>
 
 #include "otter/docking_env.hpp"
+#include "otter_rl/eval_policy.hpp"
 #include "otter_rl/threads.hpp"
 #include "otter_rl/trainer.hpp"
 
@@ -177,6 +181,24 @@ void BM_Iteration(benchmark::State& st) {
 
 }  // namespace
 
+void BM_ActorOneObservation(benchmark::State& st) {
+  const std::string path = std::string(OTTER_SOURCE_DIR) + "/models/case3_dvl.pt";
+  if (!std::filesystem::exists(path)) {
+    st.SkipWithError("no models/case3_dvl.pt");
+    return;
+  }
+  configure_threads(1);
+  DeterministicPolicy p = DeterministicPolicy::load(path);
+  float obs[kObs] = {0.8f, 0.2f, 0.05f, 0.5f, 0.0f, 0.0f, 0.82f, -1.0f, 0.6f, 0.1f}, a[kAct];
+  for (auto _ : st) {
+    p.act(obs, 1, a);
+    benchmark::DoNotOptimize(a);
+    obs[7] = obs[7] < 1.0f ? obs[7] + 1e-3f : -1.0f;
+  }
+  st.SetItemsProcessed(st.iterations());
+}
+
+BENCHMARK(BM_ActorOneObservation);
 BENCHMARK(BM_Inference)->Arg(1)->Arg(2)->UseRealTime();
 BENCHMARK(BM_GAE)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_Epoch)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
