@@ -98,6 +98,18 @@ if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/otter_rollout.cpp)
   target_link_libraries(otter_rollout PRIVATE otter_core otter_options CLI11::CLI11)
 endif()
 
+# ---- Exported policies on the boat (no LibTorch, Eigen or OpenMP): embedded/ -----------------
+# otter_policy: otter_policy.{h,cpp} run an exported policy (docs/export.md), C++17 and its
+# standard library only; otter_policy_writer.{h,cpp} write such policies (otter_export).
+add_library(otter_policy STATIC embedded/otter_policy.cpp embedded/otter_policy_writer.cpp)
+target_include_directories(otter_policy PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/embedded>
+                                               $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/otter_policy>)
+target_link_libraries(otter_policy PRIVATE otter_options)
+set_target_properties(otter_policy PROPERTIES POSITION_INDEPENDENT_CODE ON)
+# The example control loop links the embedded library and nothing else.
+add_executable(control_loop examples/embedded/control_loop.cpp)
+target_link_libraries(control_loop PRIVATE otter_policy otter_options)
+
 # ---- Learner (LibTorch) ----------------------------------------------------------------------
 if(OTTER_WITH_TORCH)
   find_package(Torch REQUIRED)
@@ -109,15 +121,45 @@ endif()
 if(OTTER_WITH_TORCH)
   add_library(otter_rl STATIC ${OTTER_RL_SOURCES})
   target_include_directories(otter_rl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/train/include)
-  target_link_libraries(otter_rl PUBLIC otter_core ${TORCH_LIBRARIES} PRIVATE otter_options)
+  target_link_libraries(otter_rl PUBLIC otter_core otter_policy ${TORCH_LIBRARIES} PRIVATE otter_options)
   set_target_properties(otter_rl PROPERTIES POSITION_INDEPENDENT_CODE ON)  # linked into the Python module
 
-  foreach(tool otter_train otter_eval)
+  foreach(tool otter_train otter_eval otter_export)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/train/${tool}.cpp)
       add_executable(${tool} train/${tool}.cpp)
       target_link_libraries(${tool} PRIVATE otter_rl otter_options CLI11::CLI11)
     endif()
   endforeach()
+  # otter_export writes the inference library's sources beside a policy: they are compiled into it
+  # (cmake/embedded_sources.cpp.in; editing them re-runs CMake).
+  file(READ ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.h OTTER_POLICY_H_TEXT)
+  file(READ ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.cpp OTTER_POLICY_CPP_TEXT)
+  configure_file(cmake/embedded_sources.cpp.in ${CMAKE_BINARY_DIR}/generated/otter_policy_sources.cpp @ONLY)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS
+               ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.h ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.cpp)
+  target_sources(otter_export PRIVATE ${CMAKE_BINARY_DIR}/generated/otter_policy_sources.cpp)
+
+  # models/case3_dvl.pt exported at build time into build/generated/policy/: the example loop with
+  # the policy compiled in from its header (control_loop_case3_dvl), the export tests and
+  # bench_policy use it.
+  set(OTTER_GENERATED_POLICY_DIR ${CMAKE_BINARY_DIR}/generated/policy)
+  set(OTTER_GENERATED_POLICY OFF)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/models/case3_dvl.pt)
+    add_custom_command(OUTPUT ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.h ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.bin
+                       COMMAND otter_export --policy ${CMAKE_CURRENT_SOURCE_DIR}/models/case3_dvl.pt
+                               --out ${OTTER_GENERATED_POLICY_DIR} --no-sources --check 1024
+                       DEPENDS otter_export ${CMAKE_CURRENT_SOURCE_DIR}/models/case3_dvl.pt
+                       COMMENT "Exporting models/case3_dvl.pt into ${OTTER_GENERATED_POLICY_DIR}")
+    add_custom_target(otter_generated_policy ALL
+                      DEPENDS ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.h ${OTTER_GENERATED_POLICY_DIR}/case3_dvl.bin)
+    add_executable(control_loop_case3_dvl examples/embedded/control_loop.cpp)
+    target_compile_definitions(control_loop_case3_dvl PRIVATE OTTER_POLICY_HEADER="case3_dvl.h"
+                               OTTER_POLICY_NAMESPACE=case3_dvl)
+    target_include_directories(control_loop_case3_dvl PRIVATE ${OTTER_GENERATED_POLICY_DIR})
+    target_link_libraries(control_loop_case3_dvl PRIVATE otter_policy otter_options)
+    add_dependencies(control_loop_case3_dvl otter_generated_policy)
+    set(OTTER_GENERATED_POLICY ON)
+  endif()
   # The headline throughput command (not a Google Benchmark suite; built with or without the bench).
   add_executable(otter_bench bench/otter_bench.cpp)
   target_link_libraries(otter_bench PRIVATE otter_rl otter_options CLI11::CLI11)
@@ -164,6 +206,18 @@ if(OTTER_BUILD_TESTS)
     if(name STREQUAL "test_aos_env")  # checks the benchmark's AoS baseline (bench/aos_env.hpp)
       target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/bench)
     endif()
+    if(name STREQUAL "test_otter_policy")
+      target_link_libraries(${name} PRIVATE otter_policy)
+    endif()
+    if(name STREQUAL "test_otter_export_cli")  # builds an export directory with a plain compiler
+      target_compile_definitions(${name} PRIVATE OTTER_CXX_COMPILER="${CMAKE_CXX_COMPILER}")
+      add_dependencies(${name} otter_export control_loop)
+    endif()
+    if(name STREQUAL "test_export" AND OTTER_GENERATED_POLICY)  # reads the build-time export's header
+      target_include_directories(${name} PRIVATE ${OTTER_GENERATED_POLICY_DIR})
+      target_compile_definitions(${name} PRIVATE OTTER_GENERATED_POLICY_DIR="${OTTER_GENERATED_POLICY_DIR}")
+      add_dependencies(${name} otter_generated_policy)
+    endif()
     target_link_libraries(${name} PRIVATE otter_core otter_options GTest::gtest_main nlohmann_json::nlohmann_json
                           PkgConfig::TOMLPP)
     if(src MATCHES "/tests/rl/")
@@ -173,6 +227,10 @@ if(OTTER_BUILD_TESTS)
                                OTTER_TEST_DATA_DIR="${OTTER_TEST_DATA_DIR}")
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
   endforeach()
+  # The embedded library needs nothing but the C++17 standard library, without exceptions or RTTI.
+  add_test(NAME embedded.standalone_compile
+           COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fno-exceptions -fno-rtti -Wall -Wextra -Wpedantic -Werror
+                   -fsyntax-only ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.cpp)
   if(OTTER_PYTHON_BUILT)
     # The Python module's tests (pytest, Debian python3-pytest), one ctest entry.
     add_test(NAME python.otter_dock COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider
@@ -239,6 +297,15 @@ if(OTTER_BUILD_BENCH)
       continue()
     endif()
     add_executable(${name} ${src})
+    if(name STREQUAL "bench_policy")  # the exported policy alone, as on the boat
+      target_link_libraries(${name} PRIVATE otter_policy otter_options benchmark::benchmark)
+      if(OTTER_GENERATED_POLICY)
+        target_include_directories(${name} PRIVATE ${OTTER_GENERATED_POLICY_DIR})
+        target_compile_definitions(${name} PRIVATE OTTER_POLICY_HEADER="case3_dvl.h" OTTER_POLICY_NAMESPACE=case3_dvl)
+        add_dependencies(${name} otter_generated_policy)
+      endif()
+      continue()
+    endif()
     target_link_libraries(${name} PRIVATE otter_core otter_options benchmark::benchmark)
     if(src MATCHES "bench_(train|ppo|learner)")
       target_link_libraries(${name} PRIVATE otter_rl)
@@ -249,14 +316,17 @@ endif()
 # ---- CMake package: cmake --install installs otter_core as OtterDock::core ---------------------
 # Headers (include/otter), the static library, the case files (share/otter-dock/configs) and
 # lib/cmake/OtterDock; another project does find_package(OtterDock REQUIRED) and links
-# OtterDock::core (examples/cpp_consumer). The library is compiled for this build's CPU
+# OtterDock::core (examples/cpp_consumer). The exported-policy library is OtterDock::policy
+# (include/otter_policy/, needs nothing else). The libraries are compiled for this build's CPU
 # (OTTER_NATIVE).
 include(CMakePackageConfigHelpers)
 set(OTTER_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/OtterDock)
 set_target_properties(otter_core PROPERTIES EXPORT_NAME core)
-install(TARGETS otter_core otter_options EXPORT OtterDockTargets
+set_target_properties(otter_policy PROPERTIES EXPORT_NAME policy)
+install(TARGETS otter_core otter_options otter_policy EXPORT OtterDockTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(DIRECTORY include/otter DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(FILES embedded/otter_policy.h embedded/otter_policy_writer.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/otter_policy)
 install(DIRECTORY configs/ DESTINATION ${CMAKE_INSTALL_DATADIR}/otter-dock/configs FILES_MATCHING PATTERN "*.toml")
 install(EXPORT OtterDockTargets NAMESPACE OtterDock:: DESTINATION ${OTTER_CMAKE_DIR})
 configure_package_config_file(cmake/OtterDockConfig.cmake.in ${CMAKE_BINARY_DIR}/OtterDockConfig.cmake
