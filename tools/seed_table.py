@@ -34,7 +34,9 @@ def main(argv):
         return 2
     root = args[0].rstrip("/")
     policy = os.path.basename(root)
-    seeds = sorted(glob.glob(os.path.join(root, "seed_*")), key=lambda p: int(p.rsplit("_", 1)[1]))
+    # seed_N directories only (a run in progress has its seed_N.log beside them).
+    seeds = sorted((p for p in glob.glob(os.path.join(root, "seed_*"))
+                    if os.path.isdir(p) and p.rsplit("_", 1)[1].isdigit()), key=lambda p: int(p.rsplit("_", 1)[1]))
     if not seeds:
         print(f"seed_table.py: no seed_* directories in {root}", file=sys.stderr)
         return 1
