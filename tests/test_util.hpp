@@ -1,8 +1,10 @@
 // Small file helpers shared by tests.
 #pragma once
 
+#include <sys/wait.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
@@ -16,6 +18,23 @@ inline std::filesystem::path fresh_temp_dir(const std::string& prefix, const std
   std::filesystem::remove_all(d);
   std::filesystem::create_directories(d);
   return d;
+}
+
+// A shell command's exit status (-1 if it did not run or exit) and its stdout, with its stderr too
+// unless `with_stderr` is false (then `cmd` may redirect stderr itself).
+struct Cmd {
+  int status;
+  std::string output;
+};
+inline Cmd run_shell(const std::string& cmd, bool with_stderr = true) {
+  Cmd r{-1, ""};
+  FILE* p = ::popen((with_stderr ? cmd + " 2>&1" : cmd).c_str(), "r");
+  if (!p) return r;
+  char buf[4096];
+  while (std::fgets(buf, sizeof buf, p)) r.output += buf;
+  const int st = ::pclose(p);
+  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  return r;
 }
 
 // The whole file as a string (empty if it cannot be read).

@@ -2,7 +2,6 @@
 // trainer's own actor, deterministic and stochastic runs of the CLI, its errors, and an end-to-end
 // run of every shipped policy (models/*.pt; skipped while there is none).
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -42,22 +41,11 @@ int count_lines(const std::string& s) {
   return n;
 }
 
-struct Cmd {
-  int status;
-  std::string output;
-};
+using otter::test_util::Cmd;
 
 // Runs otter_eval with `args`; stdout and stderr together.
 Cmd otter_eval(const std::string& args) {
-  const std::string cmd = std::string(OTTER_BUILD_DIR) + "/otter_eval " + args + " 2>&1";
-  Cmd r{-1, ""};
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  while (std::fgets(buf, sizeof buf, p)) r.output += buf;
-  const int st = pclose(p);
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
+  return otter::test_util::run_shell(std::string(OTTER_BUILD_DIR) + "/otter_eval " + args);
 }
 
 bool have_cli() { return access((std::string(OTTER_BUILD_DIR) + "/otter_eval").c_str(), X_OK) == 0; }

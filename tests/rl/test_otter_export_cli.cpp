@@ -3,7 +3,6 @@
 // example loop fed with measurements from the env reproduces the env's propeller commands, from
 // the binary file and from the compiled-in header alike; it links nothing but the C++ runtime.
 #include <gtest/gtest.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -35,22 +34,8 @@ const std::string kBuild = OTTER_BUILD_DIR;
 
 fs::path temp_dir(const std::string& name) { return otter::test_util::fresh_temp_dir("otter_export_cli", name); }
 
-struct Cmd {
-  int status;
-  std::string output;
-};
-
-// Runs a shell command; its stdout, and its stderr too unless `cmd` redirects it itself.
-Cmd sh(const std::string& cmd, bool with_stderr = true) {
-  Cmd r{-1, ""};
-  FILE* p = popen((with_stderr ? cmd + " 2>&1" : cmd).c_str(), "r");
-  if (!p) return r;
-  char buf[4096];
-  while (std::fgets(buf, sizeof buf, p)) r.output += buf;
-  const int st = pclose(p);
-  r.status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return r;
-}
+using otter::test_util::Cmd;
+Cmd sh(const std::string& cmd, bool with_stderr = true) { return otter::test_util::run_shell(cmd, with_stderr); }
 
 Cmd otter_export(const std::string& args) { return sh(kBuild + "/otter_export " + args); }
 
