@@ -238,6 +238,11 @@ if(OTTER_BUILD_TESTS)
     set_tests_properties(python.otter_dock PROPERTIES TIMEOUT 900
                          ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;OTTER_BUILD_DIR=${CMAKE_BINARY_DIR}")
   endif()
+  # The results tools (tools/seed_table.py: the per-seed records and the shipping choice), pytest.
+  if(EXISTS /usr/bin/python3)
+    add_test(NAME tools.seed_table COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider
+             ${CMAKE_CURRENT_SOURCE_DIR}/tests/tools)
+  endif()
 endif()
 
 # ---- Fuzz targets (fuzz/fuzz_*.cpp) -------------------------------------------------------------

@@ -8,13 +8,19 @@
 # Per seed: otter_train with the recipe into $OUT/POLICY/seed_S (skipped when that run already
 # finished), then deterministic otter_eval of its final checkpoint on the policy's thesis suite,
 # `random` (the suite's default seed 1), `current-grid` (case 3), and 1000 fresh random episodes
-# drawn with seed 1000 + S that no suite lists. Then tools/seed_table.py prints mean and worst
-# success over the seeds with Wilson intervals. SHIP=1 copies seed 1's checkpoint to
-# models/POLICY.pt. Environment: OUT (default runs/reproduce), BUILD_DIR (default build),
-# THREADS (learner workers, default 2: the recipe's; another count trains other bits).
+# drawn with seed 1000 + S that no suite lists, and 10 000 validation episodes drawn with seed 7
+# (the shipping choice; no table reports them). The small results of each seed (evaluation
+# summaries, time to 95 %, learning curve, budget, resolved config) are recorded in
+# results/seeds/POLICY/seed_S, which the repository keeps; tools/seed_table.py prints mean and
+# worst success over the recorded seeds with Wilson intervals.
+# SHIP=best copies to models/POLICY.pt the final checkpoint of the seed, among those trained
+# under OUT, that docks the most validation episodes (ties: the lower seed); SHIP=S copies seed S's.
+# Environment: OUT (default runs/reproduce), BUILD_DIR (default build), THREADS (learner
+# workers, default 2: the recipe's; another count trains other bits), RECORD (default
+# results/seeds; empty: do not record).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; }
 [[ $# -ge 1 ]] || { usage >&2; exit 2; }
 [[ "$1" == "-h" || "$1" == "--help" ]] && { usage; exit 0; }
 policy="$1"
@@ -24,6 +30,7 @@ seeds=("$@")
 build="${BUILD_DIR:-build}"
 out="${OUT:-runs/reproduce}"
 threads="${THREADS:-2}"
+record="${RECORD-results/seeds}"
 
 # The recipes: task file, learner settings and budget. One line each; the README quotes them.
 case "$policy" in
@@ -36,6 +43,8 @@ esac
 for s in "${seeds[@]}"; do
   [[ "$s" =~ ^[0-9]+$ ]] || { echo "reproduce.sh: seed '$s' is not a non-negative integer" >&2; exit 2; }
 done
+ship="${SHIP:-}"
+[[ -z "$ship" || "$ship" == best || "$ship" =~ ^[0-9]+$ ]] || { echo "reproduce.sh: SHIP must be 'best' or a seed, not '$ship'" >&2; exit 2; }
 [[ -x "$build/otter_train" && -x "$build/otter_eval" ]] || bash scripts/build.sh >/dev/null
 
 for s in "${seeds[@]}"; do
@@ -53,10 +62,14 @@ for s in "${seeds[@]}"; do
     tail -1 "$dir/train.log"
   fi
   ck="$dir/checkpoints/latest.pt"
-  for suite in "${suites[@]}" random-fresh; do
+  for suite in "${suites[@]}" random-fresh validation; do
     ev="$dir/eval/$suite"
     [[ -f "$ev/summary.json" ]] && continue
-    if [[ "$suite" == random-fresh ]]; then args=(--suite random --seed $((1000 + s))); else args=(--suite "$suite"); fi
+    case "$suite" in
+      random-fresh) args=(--suite random --seed $((1000 + s))) ;;
+      validation)   args=(--suite random --episodes 10000 --seed 7) ;;
+      *)            args=(--suite "$suite") ;;
+    esac
     "$build/otter_eval" --policy "$ck" "${args[@]}" --threads 1 --no-plots --no-trajectories --out "$ev" | head -1
   done
   # Time to >= 95 % held-out success: the permanent checkpoints in order, each on 1000 random
@@ -77,9 +90,15 @@ for s in "${seeds[@]}"; do
     echo "$reached" > "$dir/time_to_95.txt"
   fi
   echo "   time to >= 95 % held-out success: $(cat "$dir/time_to_95.txt")"
+  if [[ -n "$record" ]]; then /usr/bin/python3 tools/seed_table.py --record "$dir" "$record/$policy/seed_$s"; fi
 done
-if [[ "${SHIP:-0}" == 1 ]]; then
-  cp "$out/$policy/seed_1/checkpoints/latest.pt" "models/$policy.pt"
-  echo "shipped models/$policy.pt (seed 1)"
+if [[ "$ship" == best ]]; then
+  ship=$(/usr/bin/python3 tools/seed_table.py --best validation "$out/$policy")
 fi
-/usr/bin/python3 tools/seed_table.py "$out/$policy"
+if [[ -n "$ship" ]]; then
+  ck="$out/$policy/seed_$ship/checkpoints/latest.pt"
+  [[ -f "$ck" ]] || { echo "reproduce.sh: no trained seed $ship in $out/$policy" >&2; exit 1; }
+  cp "$ck" "models/$policy.pt"
+  echo "shipped models/$policy.pt (seed $ship)"
+fi
+/usr/bin/python3 tools/seed_table.py "${record:-$out}/$policy"

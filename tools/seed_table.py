@@ -1,19 +1,28 @@
 #!/usr/bin/python3
 """Success of one recipe over its seeds: the README's 5-seed table rows.
 
-    /usr/bin/python3 tools/seed_table.py RUNS/POLICY [--header]
+    /usr/bin/python3 tools/seed_table.py ROOT/POLICY [--header]
+    /usr/bin/python3 tools/seed_table.py --record RUN_DIR RESULTS/POLICY/seed_S
+    /usr/bin/python3 tools/seed_table.py --best SUITE ROOT/POLICY
 
-RUNS/POLICY holds seed_<S>/ directories as scripts/reproduce.sh writes them: an otter_train run
-directory with eval/<suite>/summary.json per evaluated suite. Prints, per suite, one Markdown row:
-seeds, mean success, the worst seed with its success and 95 % Wilson interval, and the per-seed
-figures; then the training budget and wall time read from each run's metrics.csv. Standard
-library only.
+ROOT/POLICY holds seed_<S>/ directories as scripts/reproduce.sh writes them: an otter_train run
+directory with eval/<suite>/summary.json per evaluated suite, or its record (below). Prints, per
+suite, one Markdown row: seeds, mean success, the worst seed with its success and 95 % Wilson
+interval, and the per-seed figures; then the time to 95 %, the training budget and wall time.
+The `validation` suite (the shipping choice) is left out of the rows.
+
+--record copies the small results of a finished run into a directory the repository keeps:
+eval/<suite>/summary.json, time_to_95.txt, config.toml, run.json (final env steps, wall time,
+mean env steps/s) and curve.csv (the held-out learning curve of reproduce.sh's curve/).
+--best prints the seed whose final checkpoint docks the most episodes of SUITE (ties: the lower
+seed). Standard library only.
 """
 import csv
 import glob
 import json
 import math
 import os
+import shutil
 import sys
 
 
@@ -27,16 +36,94 @@ def wilson(k, n, z=1.959963984540054):
     return ((c - h) / d, (c + h) / d)
 
 
+def seed_dirs(root):
+    """seed_N directories only (a run in progress has its seed_N.log beside them)."""
+    return sorted((p for p in glob.glob(os.path.join(root, "seed_*"))
+                   if os.path.isdir(p) and p.rsplit("_", 1)[1].isdigit()), key=lambda p: int(p.rsplit("_", 1)[1]))
+
+
+def final_budget(sd):
+    """(env steps, wall s) of a run: its record's run.json, else the last row of metrics.csv."""
+    rj = os.path.join(sd, "run.json")
+    if os.path.exists(rj):
+        with open(rj) as fh:
+            r = json.load(fh)
+        return int(r["global_step"]), float(r["wall_s"])
+    m = os.path.join(sd, "metrics.csv")
+    if os.path.exists(m):
+        with open(m) as fh:
+            rows = list(csv.DictReader(fh))
+        if rows:
+            return int(rows[-1]["global_step"]), float(rows[-1]["wall_s"])
+    return None
+
+
+def record(run, dst):
+    budget = final_budget(run)
+    if not glob.glob(os.path.join(run, "eval", "*", "summary.json")):
+        print(f"seed_table.py: {run} has no eval/<suite>/summary.json", file=sys.stderr)
+        return 1
+    os.makedirs(dst, exist_ok=True)
+    for f in sorted(glob.glob(os.path.join(run, "eval", "*", "summary.json"))):
+        d = os.path.join(dst, "eval", os.path.basename(os.path.dirname(f)))
+        os.makedirs(d, exist_ok=True)
+        shutil.copyfile(f, os.path.join(d, "summary.json"))
+    for name in ("time_to_95.txt", "config.toml"):
+        if os.path.exists(os.path.join(run, name)):
+            shutil.copyfile(os.path.join(run, name), os.path.join(dst, name))
+    if budget is not None:  # (an evaluation of a kept checkpoint alone has no training record)
+        steps, wall = budget
+        with open(os.path.join(dst, "run.json"), "w") as fh:
+            json.dump({"global_step": steps, "wall_s": wall, "env_steps_per_s": steps / wall if wall > 0 else 0.0},
+                      fh, indent=1)
+            fh.write("\n")
+    walls = {}
+    m = os.path.join(run, "metrics.csv")
+    if os.path.exists(m):
+        with open(m) as fh:
+            walls = {int(r["iteration"]): (int(r["global_step"]), float(r["wall_s"])) for r in csv.DictReader(fh)}
+    curve = []
+    for f in glob.glob(os.path.join(run, "curve", "iter_*", "summary.json")):
+        it = int(os.path.basename(os.path.dirname(f))[len("iter_"):])
+        with open(f) as fh:
+            s = json.load(fh)
+        step, wall = walls.get(it, (-1, float("nan")))
+        curve.append((it, step, wall, s["outcomes"]["docked"], s["episodes"]))
+    if curve:
+        with open(os.path.join(dst, "curve.csv"), "w") as fh:
+            fh.write("iteration,global_step,wall_s,docked,episodes\n")
+            for row in sorted(curve):
+                fh.write("%d,%d,%.1f,%d,%d\n" % row)
+    print(f"recorded {run} in {dst}")
+    return 0
+
+
+def best(suite, root):
+    scored = []
+    for sd in seed_dirs(root):
+        f = os.path.join(sd, "eval", suite, "summary.json")
+        if os.path.exists(f):
+            with open(f) as fh:
+                scored.append((-json.load(fh)["outcomes"]["docked"], int(sd.rsplit("_", 1)[1])))
+    if not scored:
+        print(f"seed_table.py: no seed in {root} has eval/{suite}", file=sys.stderr)
+        return 1
+    print(min(scored)[1])
+    return 0
+
+
 def main(argv):
+    if len(argv) == 4 and argv[1] == "--record":
+        return record(argv[2], argv[3])
+    if len(argv) == 4 and argv[1] == "--best":
+        return best(argv[2], argv[3])
     args = [a for a in argv[1:] if not a.startswith("--")]
     if len(args) != 1:
         print(__doc__, file=sys.stderr)
         return 2
     root = args[0].rstrip("/")
     policy = os.path.basename(root)
-    # seed_N directories only (a run in progress has its seed_N.log beside them).
-    seeds = sorted((p for p in glob.glob(os.path.join(root, "seed_*"))
-                    if os.path.isdir(p) and p.rsplit("_", 1)[1].isdigit()), key=lambda p: int(p.rsplit("_", 1)[1]))
+    seeds = seed_dirs(root)
     if not seeds:
         print(f"seed_table.py: no seed_* directories in {root}", file=sys.stderr)
         return 1
@@ -48,13 +135,12 @@ def main(argv):
             with open(f) as fh:
                 s = json.load(fh)
             name = os.path.basename(os.path.dirname(f))
+            if name == "validation":
+                continue
             per_suite.setdefault(name, []).append((seed, s["outcomes"]["docked"], s["episodes"], s))
-        m = os.path.join(sd, "metrics.csv")
-        if os.path.exists(m):
-            with open(m) as fh:
-                rows = list(csv.DictReader(fh))
-            if rows:
-                budget.append((seed, int(rows[-1]["global_step"]), float(rows[-1]["wall_s"])))
+        b = final_budget(sd)
+        if b is not None:
+            budget.append((seed, b[0], b[1]))
     if "--header" in argv:
         print("| policy | suite | seeds | mean success | worst seed: docked | worst 95 % CI | per seed |")
         print("|---|---|---|---|---|---|---|")
