@@ -36,6 +36,8 @@ enum class Rule {
   unit,        // [0, 1]
   activation,  // "tanh" or "relu"
   layers,      // non-empty list of positive sizes
+  algo,        // one of learner_names()
+  noise,       // "gaussian" or "param"
   seed,        // 0 ... 2^63 - 1 (TOML integers are signed 64-bit)
 };
 
@@ -152,6 +154,7 @@ void visit_learner(V&& v, C&... cs) {
   OTTER_F(ppo, reward_clip, positive);
   OTTER_F(ppo, bootstrap_truncated, any);
 
+  OTTER_F(train, algo, algo);
   OTTER_F(train, envs, at_least_1);
   OTTER_F(train, seed, seed);
   OTTER_F(train, threads, nonneg);
@@ -159,6 +162,38 @@ void visit_learner(V&& v, C&... cs) {
   OTTER_F(train, minutes, nonneg);
   OTTER_F(train, checkpoint_every, at_least_1);
   OTTER_F(train, log_every, at_least_1);
+
+  // The off-policy learners: [ddpg] has the common keys, [td3] adds its own three.
+#define OTTER_OFFPOLICY(tbl)                   \
+  OTTER_F(tbl, actor_hidden, layers);          \
+  OTTER_F(tbl, critic_hidden, layers);         \
+  OTTER_F(tbl, activation, activation);        \
+  OTTER_F(tbl, actor_lr, positive);            \
+  OTTER_F(tbl, critic_lr, positive);           \
+  OTTER_F(tbl, gamma, gamma);                  \
+  OTTER_F(tbl, time_base_s, nonneg);           \
+  OTTER_F(tbl, tau, gamma);                    \
+  OTTER_F(tbl, batch_size, at_least_1);        \
+  OTTER_F(tbl, buffer_size, at_least_1);       \
+  OTTER_F(tbl, n_step, at_least_1);            \
+  OTTER_F(tbl, steps_per_iter, at_least_1);    \
+  OTTER_F(tbl, updates_per_step, nonneg);      \
+  OTTER_F(tbl, learning_starts, nonneg);       \
+  OTTER_F(tbl, noise, noise);                  \
+  OTTER_F(tbl, noise_std_min, nonneg);         \
+  OTTER_F(tbl, noise_std_max, nonneg);         \
+  OTTER_F(tbl, param_noise_init, nonneg);      \
+  OTTER_F(tbl, param_noise_target, nonneg);    \
+  OTTER_F(tbl, norm_obs, any);                 \
+  OTTER_F(tbl, obs_clip, positive);            \
+  OTTER_F(tbl, reward_scale, positive);        \
+  OTTER_F(tbl, max_grad_norm, nonneg)
+  OTTER_OFFPOLICY(ddpg);
+  OTTER_OFFPOLICY(td3);
+  OTTER_F(td3, policy_delay, at_least_1);
+  OTTER_F(td3, policy_noise, nonneg);
+  OTTER_F(td3, noise_clip, nonneg);
+#undef OTTER_OFFPOLICY
 }
 #undef OTTER_F
 
@@ -180,7 +215,8 @@ static_assert(sizeof(RewardConfig) == 21 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 5 * 8, "update visit_task()");
 static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 40 + 64 + 72 + 168 + 40, "update visit_task()");
 static_assert(sizeof(PPOConfig) == 240, "update visit_learner()");
-static_assert(sizeof(TrainConfig) == 48, "update visit_learner()");
+static_assert(sizeof(TrainConfig) == 80, "update visit_learner()");
+static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");
 #endif
 
 // ---- Small helpers ----------------------------------------------------------------------------
@@ -417,8 +453,20 @@ struct Reader {
 
 // ---- Validation -------------------------------------------------------------------------------
 
+bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+template <class T>
+bool same(const T& a, const T& b) { return a == b; }
+
+bool is_learner_table(const std::string& t) {
+  const auto& n = learner_names();
+  return std::find(n.begin(), n.end(), t) != n.end();
+}
+
 struct Checker {
   const Locations* locations = nullptr;
+  // false for one --set override: the learner may be chosen by a later one, so the keys of the
+  // other learners are checked by the final validate() (by value).
+  bool cross_learner = true;
 
   [[noreturn]] void fail(const std::string& key, const std::string& msg,
                          const std::string& other_key = {}) const {
@@ -460,6 +508,16 @@ struct Checker {
   void operator()(const char* key, Rule rule, const std::string& s) const {
     if (rule == Rule::activation && s != "tanh" && s != "relu")
       fail(key, "expected \"tanh\" or \"relu\", got " + quote(s));
+    if (rule == Rule::noise && s != "gaussian" && s != "param")
+      fail(key, "expected \"gaussian\" or \"param\", got " + quote(s));
+    if (rule == Rule::algo) {
+      const auto& names = learner_names();
+      if (std::find(names.begin(), names.end(), s) == names.end()) {
+        std::string list;
+        for (const auto& n : names) list += (list.empty() ? "" : ", ") + quote(n);
+        fail(key, "unknown learner " + quote(s) + "; valid: " + list);
+      }
+    }
   }
   void operator()(const char* key, Rule, PropellerModel p) const {
     if (p != PropellerModel::instant && p != PropellerModel::lag)
@@ -524,6 +582,31 @@ struct Checker {
           static_cast<double>(c.train.envs) * c.ppo.steps_per_env);
     if (c.train.total_steps == 0 && !(c.train.minutes > 0))
       fail("train.total_steps", "0 (no step limit) needs a time limit, train.minutes > 0", "train.minutes");
+    for (const OffPolicyConfig* o : {&c.ddpg, &c.td3}) {
+      const std::string t = o == &c.ddpg ? "ddpg" : "td3";
+      order((t + ".noise_std_min").c_str(), o->noise_std_min, Cmp::le, (t + ".noise_std_max").c_str(), o->noise_std_max);
+    }
+    if (cross_learner) other_learners(c);
+  }
+
+  // Keys of a learner other than train.algo: an error naming every one, set in a file (with its
+  // line) or, where the source is unknown (a programmatic config), differing from the default.
+  void other_learners(const RunConfig& c) const {
+    const RunConfig defaults;
+    std::vector<std::string> bad;
+    auto f = [&](const char* key, Rule, const auto& a, const auto& b) {
+      const std::string k(key), table = k.substr(0, k.find('.'));
+      if (table == c.train.algo || !is_learner_table(table)) return;
+      const bool from = from_file(key);
+      if (!from && same(a, b)) return;
+      bad.push_back((from ? locations->at(k) + ": " : std::string()) + k + ": a " + table +
+                    " setting, but train.algo = " + quote(c.train.algo) + " (only [" + c.train.algo + "] applies)");
+    };
+    visit_learner(f, c, defaults);
+    if (bad.empty()) return;
+    std::string msg;
+    for (const auto& b : bad) msg += (msg.empty() ? "" : "\n") + b;
+    throw ConfigError(msg);
   }
 };
 
@@ -531,12 +614,14 @@ struct Checker {
 
 struct Emitter {
   std::string out, table;
+  std::string algo;  // when set, the other learners' tables are left out (validate() keeps them default)
   template <class T>
   void operator()(const char* dotted, Rule, const T& x) {
     std::string key(dotted);
     auto dot = key.find('.');
     if (dot != std::string::npos) {
       std::string t = key.substr(0, dot);
+      if (!algo.empty() && t != algo && is_learner_table(t)) return;
       if (t != table) {
         out += (out.empty() ? "[" : "\n[") + t + "]\n";
         table = t;
@@ -546,10 +631,6 @@ struct Emitter {
     out += key + " = " + format_value(x) + "\n";
   }
 };
-
-bool same(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
-template <class T>
-bool same(const T& a, const T& b) { return a == b; }
 
 struct Equal {
   bool eq = true;
@@ -567,6 +648,11 @@ std::string trim(const std::string& s) {
 }  // namespace
 
 // ---- Public API -------------------------------------------------------------------------------
+
+const std::vector<std::string>& learner_names() {
+  static const std::vector<std::string> names{"ppo", "ddpg", "td3"};
+  return names;
+}
 
 const char* to_string(PropellerModel p) {
   switch (p) {
@@ -625,7 +711,7 @@ void apply_override(RunConfig& cfg, const std::string& assignment) {
   Reader reader{src, false, &locs};
   if (!reader.set(next, true, key, *doc.get("v"))) throw ConfigError(src + ": unknown key '" + key + "'");
   reader.throw_errors();
-  Checker{&locs}.run(next);
+  Checker{&locs, /*cross_learner=*/false}.run(next);
   cfg = std::move(next);
 }
 
@@ -637,6 +723,7 @@ std::string to_toml(const TaskConfig& cfg) {
 
 std::string to_toml(const RunConfig& cfg) {
   Emitter e;
+  e.algo = cfg.train.algo;
   visit_run(e, cfg);
   return e.out;
 }
@@ -666,8 +753,16 @@ double best_shaping_stream(const RunConfig& c) {
   const RewardConfig& r = c.task.reward;
   const double k = r.time_base_s > 0 ? c.task.sim.h / r.time_base_s : 1.0;  // as TaskConstants::from
   const double r_max = k * (r.C_ed + r.C_epsi + r.C_u);
-  const double g = step_gamma(c.ppo, c.task.sim.h);
+  const double h = c.task.sim.h;
+  const double g = c.train.algo == "ddpg" ? step_gamma(c.ddpg, h) : c.train.algo == "td3" ? step_gamma(c.td3, h) : step_gamma(c.ppo, h);
   return g < 1 ? r_max * g / (1 - g) : std::numeric_limits<double>::infinity();
+}
+
+double step_gamma(const OffPolicyConfig& p, double h) {
+  return p.time_base_s > 0 ? std::pow(p.gamma, h / p.time_base_s) : p.gamma;
+}
+double step_noise_scale(const OffPolicyConfig& p, double h) {
+  return p.time_base_s > 0 ? std::sqrt(p.time_base_s / h) : 1.0;
 }
 
 double step_log_std_init(const PPOConfig& p, double h) {

@@ -646,3 +646,69 @@ TEST(Misc, PropellerNames) {
   EXPECT_STREQ(to_string(PropellerModel::instant), "instant");
   EXPECT_STREQ(to_string(PropellerModel::lag), "lag");
 }
+
+// ---- Learners (train.algo) ---------------------------------------------------------------------
+
+TEST(Learners, UnknownAlgoNamesTheValidOnes) {
+  expect_contains(parse_error("[train]\nalgo = \"sac\"\n"),
+                  {"x.toml:2", "train.algo", "\"sac\"", "\"ppo\", \"ddpg\", \"td3\""});
+}
+
+TEST(Learners, KeysOfAnotherLearnerAreErrorsNamingEachWithItsLine) {
+  const std::string m = parse_error("[train]\nalgo = \"td3\"\n[ppo]\nlr = 1e-4\ngamma = 0.99\n[ddpg]\ntau = 0.1\n");
+  expect_contains(m, {"x.toml:4: ppo.lr", "x.toml:5: ppo.gamma", "x.toml:7: ddpg.tau", "train.algo = \"td3\""});
+  // Even at its default value, a key set explicitly is an error.
+  expect_contains(parse_error("[td3]\ntau = 0.05\n"), {"x.toml:2: td3.tau", "train.algo = \"ppo\""});
+  // Programmatic configs: a non-default value of another learner.
+  RunConfig c;
+  c.train.algo = "ddpg";
+  c.td3.batch_size = 7;
+  expect_contains(error_of([&] { validate(c); }), {"td3.batch_size", "train.algo = \"ddpg\""});
+  // --set after the files: the override changes the learner; the overrides may come in any order,
+  // and the final validate() names what does not belong.
+  RunConfig p = load_run_config(config_path("ppo_thesis.toml"));
+  apply_override(p, "td3.batch_size=64");
+  apply_override(p, "train.algo=\"td3\"");
+  EXPECT_EQ(p.td3.batch_size, 64);
+  expect_contains(error_of([&] { validate(p); }), {"ppo.actor_hidden", "ppo.lr"});
+}
+
+TEST(Learners, DdpgHasNoTd3OnlyKeys) {
+  expect_contains(parse_error("[train]\nalgo = \"ddpg\"\n[ddpg]\npolicy_delay = 2\n"),
+                  {"x.toml:4", "unknown key 'ddpg.policy_delay'"});
+  EXPECT_EQ(RunConfig{}.ddpg.policy_delay, 1);
+  expect_contains(parse_error("[train]\nalgo = \"td3\"\n[td3]\nnoise = \"ou\"\n"), {"td3.noise", "\"gaussian\" or \"param\""});
+  expect_contains(parse_error("[train]\nalgo = \"td3\"\n[td3]\nnoise_std_min = 0.5\nnoise_std_max = 0.1\n"),
+                  {"td3.noise_std_min", "td3.noise_std_max"});
+}
+
+TEST(Learners, ResolvedConfigHoldsOnlyTheActiveLearnerAndRoundTrips) {
+  RunConfig c;
+  c.train.algo = "td3";
+  c.td3.batch_size = 1024;
+  c.td3.actor_hidden = {64, 32};
+  const std::string t = to_toml(c);
+  EXPECT_EQ(t.find("[ppo]"), std::string::npos) << t;
+  EXPECT_EQ(t.find("[ddpg]"), std::string::npos) << t;
+  EXPECT_NE(t.find("[td3]"), std::string::npos) << t;
+  EXPECT_EQ(parse_run_config(t), c);
+  EXPECT_EQ(to_toml(RunConfig{}).find("[td3]"), std::string::npos);
+}
+
+TEST(ShippedConfigs, DdpgThesisHoldsTheThesisSettings) {
+  const RunConfig c = load_run_config_files({config_path("case1.toml"), config_path("ddpg_thesis.toml")});
+  EXPECT_EQ(c.train.algo, "ddpg");
+  EXPECT_EQ(c.ddpg.actor_hidden, (std::vector<int>{400, 300}));
+  EXPECT_EQ(c.ddpg.critic_hidden, (std::vector<int>{400, 300}));
+  EXPECT_EQ(c.ddpg.activation, "relu");
+  EXPECT_EQ(c.ddpg.actor_lr, 1e-4);
+  EXPECT_EQ(c.ddpg.critic_lr, 1e-3);
+  EXPECT_EQ(c.ddpg.buffer_size, 1'000'000);
+  EXPECT_EQ(c.ddpg.batch_size, 128);
+  EXPECT_EQ(c.ddpg.tau, 0.001);
+  EXPECT_EQ(c.ddpg.gamma, 0.99);
+  EXPECT_EQ(c.ddpg.time_base_s, 0.0);
+  EXPECT_EQ(c.ddpg.noise, "param");
+  EXPECT_EQ(c.ddpg.param_noise_init, 1.0);
+  EXPECT_EQ(c.ddpg.param_noise_target, 0.1);
+}

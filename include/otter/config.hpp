@@ -169,8 +169,61 @@ struct PPOConfig {
   bool bootstrap_truncated = true;      // truncated episodes bootstrap from V(final obs)
 };
 
+// [ddpg] and [td3]: the off-policy learners (train/include/otter_rl/offpolicy.hpp). One struct for
+// both; the [ddpg] table has the common keys only (DDPG has one critic, no target smoothing and
+// updates its actor every step), [td3] adds policy_delay, policy_noise and noise_clip. Defaults
+// are the project's, for thousands of envs on 2 cores (docs/training.md, "Off-policy learners");
+// configs/ddpg_thesis.toml is the thesis's DDPG.
+struct OffPolicyConfig {
+  // Sizes measured on this 2-core VM (docs/training.md, "Off-policy learners"): TD3's update on
+  // a batch of 4096 costs about 21 ms with [64, 64] networks, 54 ms with [128, 128], 172 ms with
+  // [256, 256] (2 workers, machine shared), so the networks are PPO's size, not FastTD3's.
+  std::vector<int> actor_hidden{64, 64};   // actor MLP hidden widths, output tanh
+  std::vector<int> critic_hidden{64, 64};  // each Q network's hidden widths; input [obs, action]
+  std::string activation = "relu";     // hidden activation, "tanh" or "relu"
+  double actor_lr = 3e-4;              // Adam learning rate of the actor (constant)
+  double critic_lr = 3e-4;             // Adam learning rate of the critic(s) (constant)
+  double gamma = 0.99;                 // discount per time_base_s (as ppo.gamma)
+  double time_base_s = 0.05;           // [s] 0: gamma per control step (the thesis)
+  double tau = 0.05;                   // target networks: theta' <- tau theta + (1 - tau) theta' (PQL)
+  int batch_size = 4096;               // transitions per gradient update
+  // Replay capacity [transitions], split evenly over the envs: 244 steps per env at 4096 envs,
+  // 94 MB for the 10 observation components of case 3 (written into latest.pt).
+  std::int64_t buffer_size = 1'000'000;
+  int n_step = 3;                      // n-step returns (cut at an episode's end and at the newest data)
+  int steps_per_iter = 64;             // vectorised env steps per iteration (log/checkpoint unit, as ppo's)
+  int updates_per_step = 2;            // gradient updates (critic) per vectorised env step (FastTD3: 2)
+  std::int64_t learning_starts = 100'000;  // env steps (all envs) with random actions before updates
+  // Exploration: "gaussian": a + N(0, std_i^2), std_i of env i drawn from U[noise_std_min,
+  // noise_std_max] at the start of each of its episodes (FastTD3); "param": adaptive parameter-space
+  // noise (Plappert et al. 2018; the thesis): one perturbed copy of the actor, weights + N(0,
+  // sigma^2), redrawn every iteration, sigma adapted by x1.01 so that the action distance to the
+  // unperturbed actor approaches param_noise_target.
+  std::string noise = "gaussian";
+  double noise_std_min = 0.05, noise_std_max = 0.4;       // gaussian (per time_base_s, as ppo's)
+  double param_noise_init = 1.0, param_noise_target = 0.1;  // param
+  bool norm_obs = true;                // running observation normalisation (frozen in evaluation)
+  double obs_clip = 10.0;              // clip normalised observations to +-obs_clip
+  // Rewards times this in the targets: the dock bonus of 850 becomes 8.5, a shaping step about 0.05.
+  double reward_scale = 0.01;
+  double max_grad_norm = 0.0;          // global gradient-norm clip per network (0 = off)
+  int policy_delay = 2;                // td3: actor and targets updated every policy_delay critic updates
+  double policy_noise = 0.2;           // td3: target policy smoothing noise std
+  double noise_clip = 0.5;             // td3: ... clipped to +-noise_clip
+  // DDPG's defaults: the TD3 ones without TD3's three additions (those keys are not in [ddpg]).
+  static OffPolicyConfig ddpg() {
+    OffPolicyConfig c;
+    c.policy_delay = 1;
+    c.policy_noise = 0.0;
+    c.noise_clip = 0.0;
+    return c;
+  }
+};
+
 // [train]: the run.
 struct TrainConfig {
+  // The learner: "ppo", "ddpg" or "td3". Only its own table ([ppo], [ddpg] or [td3]) may be set.
+  std::string algo = "ppo";
   int envs = 4096;                  // parallel envs (the batch is envs x ppo.steps_per_env)
   std::uint64_t seed = 1;           // seeds the env streams, the network init and every iteration's noise
   int threads = 0;                  // learner workers (0 = all cores); the env steps on one thread
@@ -189,7 +242,12 @@ struct RunConfig {
   TaskConfig task;
   PPOConfig ppo;
   TrainConfig train;
+  OffPolicyConfig ddpg = OffPolicyConfig::ddpg();
+  OffPolicyConfig td3;
 };
+
+// The learners train.algo may name, in the order of messages.
+const std::vector<std::string>& learner_names();
 
 // Error raised for any bad configuration; what() names the key (dotted, e.g. "reward.C_ed") and,
 // where known, the source and line.
@@ -234,6 +292,10 @@ const char* to_string(PropellerModel p);
 double step_gamma(const PPOConfig& p, double h);
 double step_lambda(const PPOConfig& p, double h);
 double step_log_std_init(const PPOConfig& p, double h);
+// The off-policy learner's per-control-step discount (time_base_s applied as for PPO) and its
+// exploration noise std per control step (times sqrt(time_base_s / h), as ppo.log_std_init).
+double step_gamma(const OffPolicyConfig& p, double h);
+double step_noise_scale(const OffPolicyConfig& p, double h);
 
 // The discounted value of the best stream of shaping rewards the learner can see,
 // r_max gamma / (1 - gamma) per control step, with r_max = C_ed + C_epsi + C_u on the task's time
