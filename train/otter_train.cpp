@@ -1,8 +1,9 @@
-// otter_train: train a docking controller with PPO.
+// otter_train: train a docking controller with PPO, DDPG or TD3 (--algo, train.algo).
 //
 //   otter_train --envs 4096                      # case 3, measured current, project defaults
 //   otter_train --config configs/case2.toml --set ppo.lr=1e-4 --minutes 30 --seed 3
 //   otter_train --resume runs/20240101-120000    # continue exactly where it stopped
+//   otter_train --config configs/case1.toml --algo td3   # the off-policy learners (offpolicy.hpp)
 //
 // A run directory holds config.toml (the resolved config), metrics.csv (one row per iteration,
 // see otter_rl::metrics_csv_header) and checkpoints/: latest.pt (every train.checkpoint_every
@@ -43,6 +44,7 @@
 #include "otter/docking_env.hpp"
 #include "otter_rl/checkpoint.hpp"
 #include "otter_rl/eval_policy.hpp"
+#include "otter_rl/offpolicy.hpp"
 #include "otter_rl/threads.hpp"
 #include "otter_rl/trainer.hpp"
 
@@ -86,29 +88,36 @@ std::string clock_str(double s) {
 }
 
 // Which limit ends the run, as said at its start.
-std::string budget_text(const TrainConfig& t) {
+std::string budget_text(const TrainConfig& t, bool off_policy) {
   const std::string steps = human(static_cast<double>(t.total_steps)) + " env steps";
   char mins[32];
   std::snprintf(mins, sizeof mins, "%g min", t.minutes);
+  // The off-policy learners keep their learning rates constant.
+  const std::string lr = off_policy ? "" : " (learning rate annealed over the first)";
   if (t.total_steps > 0 && t.minutes > 0)
-    return "stops at " + steps + " or " + mins + " of training, whichever comes first (learning rate annealed over the first)";
-  if (t.total_steps > 0) return "stops at " + steps + " (learning rate annealed over them)";
-  return std::string("stops after ") + mins + " of training (time budget; learning rate annealed over it; not bit-reproducible)";
+    return "stops at " + steps + " or " + mins + " of training, whichever comes first" + lr;
+  if (t.total_steps > 0) return "stops at " + steps + (off_policy ? "" : " (learning rate annealed over them)");
+  return std::string("stops after ") + mins + " of training (time budget" +
+         (off_policy ? "" : "; learning rate annealed over it") + "; not bit-reproducible)";
 }
 
-std::string iteration_line(const IterationMetrics& m, double progress, double eta_s) {
-  char buf[320];
+std::string iteration_line(const IterationMetrics& m, double progress, double eta_s, bool off_policy) {
+  char buf[320], learner[96];
+  if (off_policy)  // the critic's TD loss, the actor's -Q, gradient updates this iteration
+    std::snprintf(learner, sizeof learner, "q_loss %.4g | pi_loss %.4g | %d upd", m.update.v_loss, m.update.pg_loss,
+                  m.update.minibatches_done);
+  else
+    std::snprintf(learner, sizeof learner, "kl %.4f | ev %5.2f", m.update.approx_kl, m.update.explained_variance);
   auto opt = [](double v, const char* f) {
     if (std::isnan(v)) return std::string("-");
     char b[32];
     std::snprintf(b, sizeof b, f, v);
     return std::string(b);
   };
-  std::snprintf(buf, sizeof buf, "it %5ld | %8s steps | %6s sps | ret %8s | success %6s (%ld ep) | len %6s | kl %.4f | ev %5.2f | %s | %5.1f%% left %s",
+  std::snprintf(buf, sizeof buf, "it %5ld | %8s steps | %6s sps | ret %8s | success %6s (%ld ep) | len %6s | %s | %s | %5.1f%% left %s",
                 static_cast<long>(m.iteration), human(static_cast<double>(m.global_step)).c_str(), human(m.sps).c_str(),
                 opt(m.mean_return, "%.1f").c_str(), opt(100 * m.success_rate, "%.1f%%").c_str(),
-                static_cast<long>(m.episodes), opt(m.mean_length, "%.0f").c_str(), m.update.approx_kl,
-                m.update.explained_variance, clock_str(m.wall_s).c_str(), 100 * std::min(progress, 1.0), clock_str(eta_s).c_str());
+                static_cast<long>(m.episodes), opt(m.mean_length, "%.0f").c_str(), learner, clock_str(m.wall_s).c_str(), 100 * std::min(progress, 1.0), clock_str(eta_s).c_str());
   return buf;
 }
 
@@ -137,13 +146,115 @@ struct Options {
   double minutes = -1;
   std::int64_t seed = -1;
   int threads = -1;
-  std::string run_dir, resume;
+  std::string run_dir, resume, algo;
 };
+
+// A checkpoint's bytes: latest.pt holds everything to resume (an off-policy learner's replay
+// buffer too); the kept iter_N.pt files of an off-policy run hold the policy and optimiser only.
+std::string checkpoint_bytes(const Trainer& tr, bool) { return encode_tensors(tr.state_dict()); }
+std::string checkpoint_bytes(const OffPolicyTrainer& tr, bool resumable) { return encode_tensors(tr.state_dict(resumable)); }
+int steps_per_iteration(const Trainer& tr) { return tr.config().ppo.steps_per_env; }
+int steps_per_iteration(const OffPolicyTrainer& tr) { return off_policy_config(tr.config()).steps_per_iter; }
+
+// The training loop, the same for every learner: iterate, log, checkpoint, stop on the budget or
+// a signal. Returns the exit status.
+template <class Learner>
+int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const std::string& resume_from, int threads) {
+  constexpr bool off_policy = std::is_same_v<Learner, OffPolicyTrainer>;
+  fs::create_directories(run_dir / "checkpoints");
+  const fs::path latest = run_dir / "checkpoints" / "latest.pt", metrics = run_dir / "metrics.csv";
+  if (!resume_from.empty()) {
+    const bool exact = tr.load_checkpoint(resume_from);
+    std::fprintf(stderr, "resumed %s at iteration %ld (%s steps)%s\n", resume_from.c_str(), static_cast<long>(tr.iteration()),
+                 human(static_cast<double>(tr.global_step())).c_str(),
+                 exact ? "" : "; the env has no state snapshot, so its episodes restart (not bit-identical to an uninterrupted run)");
+    rewrite_metrics(metrics, tr.iteration());
+  } else {
+    write_file_atomic(metrics.string(), metrics_csv_header() + "\n");
+  }
+  write_file_atomic((run_dir / "config.toml").string(), to_toml(cfg));
+  std::fprintf(stderr, "otter_train: %s, task %s, %d envs x %d steps per iteration, %s, seed %lu, %s\n  run dir %s\n",
+               cfg.train.algo.c_str(), cfg.task.name.c_str(), cfg.train.envs, steps_per_iteration(tr),
+               budget_text(cfg.train, off_policy).c_str(), static_cast<unsigned long>(cfg.train.seed),
+               ("learner workers " + std::to_string(threads) + ", env threads " + std::to_string(kTrainingEnvThreads) + ", " + thread_info()).c_str(),
+               run_dir.string().c_str());
+  if (const double stream = best_shaping_stream(cfg); !(cfg.task.reward.dock_bonus > stream))
+    std::fprintf(stderr,
+                 "otter_train: note: reward.dock_bonus = %g is below the best shaping stream r_max gamma / (1 - gamma) = %.0f:"
+                 " the agent can be paid more for staying near the dock than for docking (docs/training.md)\n",
+                 cfg.task.reward.dock_bonus, stream);
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  const bool tty = ::isatty(STDERR_FILENO);
+  std::ofstream csv(metrics, std::ios::app);
+  const auto t_start = std::chrono::steady_clock::now();
+  const std::int64_t step0 = tr.global_step();
+  const int every = std::max(1, cfg.train.checkpoint_every);
+  std::int64_t last_saved = tr.iteration();
+  auto save = [&](bool permanent) {
+    write_file_atomic(latest.string(), checkpoint_bytes(tr, true));
+    if (permanent) {
+      const std::string bytes = off_policy ? checkpoint_bytes(tr, false) : checkpoint_bytes(tr, true);
+      char name[32];
+      std::snprintf(name, sizeof name, "iter_%06ld.pt", static_cast<long>(tr.iteration()));
+      write_file_atomic((run_dir / "checkpoints" / name).string(), bytes);
+    }
+    last_saved = tr.iteration();
+  };
+  std::string stop_reason;
+  while (true) {
+    if (tr.finished()) {
+      const bool by_steps = cfg.train.total_steps > 0 && tr.global_step() >= cfg.train.total_steps;
+      stop_reason = by_steps ? "reached train.total_steps" : "reached train.minutes";
+      break;
+    }
+    if (g_signal) {
+      stop_reason = g_signal == SIGINT ? "interrupted by SIGINT" : "interrupted by SIGTERM";
+      break;
+    }
+    IterationMetrics m;
+    try {
+      m = tr.iterate();
+    } catch (const NonFiniteError& e) {
+      if (tty) std::fputs("\n", stderr);
+      std::fprintf(stderr, "otter_train: stopping, %s\n  last good checkpoint: %s (iteration %ld)\n", e.what(),
+                   latest.string().c_str(), static_cast<long>(last_saved));
+      return 2;
+    }
+    csv << metrics_csv_row(m) << '\n' << std::flush;
+    const double run_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+    // Progress towards the budget and the time left: steps at this process's mean speed, or the
+    // time budget, whichever ends the run first.
+    const double speed = static_cast<double>(tr.global_step() - step0) / std::max(run_s, 1e-9);
+    double eta = std::numeric_limits<double>::infinity();
+    if (cfg.train.total_steps > 0)
+      eta = static_cast<double>(cfg.train.total_steps - tr.global_step()) / std::max(speed, 1e-9);
+    if (cfg.train.minutes > 0) eta = std::min(eta, 60 * cfg.train.minutes - tr.wall_s());
+    eta = std::max(eta, 0.0);
+    const double frac = std::min(1.0, std::max(0.0, tr.progress()));
+    if (tty) std::fputs("\r\033[K", stderr);
+    if (m.iteration % std::max(1, cfg.train.log_every) == 0)
+      std::fprintf(stderr, "%s\n", iteration_line(m, frac, eta, off_policy).c_str());
+    if (tr.iteration() % every == 0) save(tr.iteration() % (10 * every) == 0);
+    if (tty) {
+      const int width = 30, fill = static_cast<int>(frac * width);
+      std::fprintf(stderr, "[%s%s] %5.1f%% %s steps, %s sps, ETA %s", std::string(fill, '#').c_str(),
+                   std::string(width - fill, '.').c_str(), 100 * frac, human(static_cast<double>(tr.global_step())).c_str(),
+                   human(speed).c_str(), clock_str(eta).c_str());
+    }
+  }
+  if (tty) std::fputs("\r\033[K", stderr);
+  if (last_saved != tr.iteration() || tr.iteration() == 0 || g_signal) save(true);
+  std::fprintf(stderr, "otter_train: %s at iteration %ld (%s steps); checkpoint %s\n", stop_reason.c_str(),
+               static_cast<long>(tr.iteration()), human(static_cast<double>(tr.global_step())).c_str(), latest.string().c_str());
+  if (g_signal) std::fprintf(stderr, "  continue with: otter_train --resume %s\n", run_dir.string().c_str());
+  return 0;
+}
 
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"Train an Otter docking controller with PPO (LibTorch, CPU)."};
+  CLI::App app{"Train an Otter docking controller with PPO, DDPG or TD3 (LibTorch, CPU)."};
   Options o;
   app.add_option("--envs", o.envs, "number of parallel envs (default: train.envs = 4096)")->check(CLI::PositiveNumber);
   app.add_option("--config", o.configs, "TOML config file (repeatable, merged in order), e.g. configs/case2.toml");
@@ -155,6 +266,7 @@ int main(int argc, char** argv) {
       ->check(CLI::NonNegativeNumber);
   app.add_option("--seed", o.seed, "run seed (train.seed)")->check(CLI::NonNegativeNumber);
   app.add_option("--threads", o.threads, "learner worker threads (train.threads; 0 = all cores)")->check(CLI::NonNegativeNumber);
+  app.add_option("--algo", o.algo, "learner: ppo, ddpg or td3 (train.algo; default ppo)");
   app.add_option("--run-dir", o.run_dir, "run directory (default runs/<timestamp>)");
   app.add_option("--resume", o.resume, "continue the run in this directory from checkpoints/latest.pt");
   CLI11_PARSE(app, argc, argv);
@@ -164,8 +276,8 @@ int main(int argc, char** argv) {
   std::string resume_from;
   try {
     if (!o.resume.empty()) {
-      if (!o.configs.empty() || !o.sets.empty() || o.seed >= 0 || !o.run_dir.empty())
-        throw ConfigError("--resume continues a run with its own config: --config, --set, --seed and --run-dir are not allowed");
+      if (!o.configs.empty() || !o.sets.empty() || o.seed >= 0 || !o.run_dir.empty() || !o.algo.empty())
+        throw ConfigError("--resume continues a run with its own config: --config, --set, --seed, --algo and --run-dir are not allowed");
       run_dir = o.resume;
       resume_from = (run_dir / "checkpoints" / "latest.pt").string();
       cfg = parse_run_config(checkpoint_config_toml(resume_from), resume_from);
@@ -173,6 +285,7 @@ int main(int argc, char** argv) {
         throw ConfigError("--envs " + std::to_string(o.envs) + " differs from the run's train.envs = " + std::to_string(cfg.train.envs));
     } else {
       if (!o.configs.empty()) cfg = load_run_config_files(o.configs);
+      if (!o.algo.empty()) cfg.train.algo = o.algo;  // before the overrides, which may set its keys
       for (const auto& s : o.sets) apply_override(cfg, s);
       if (o.envs > 0) cfg.train.envs = o.envs;
       if (o.seed >= 0) cfg.train.seed = static_cast<std::uint64_t>(o.seed);
@@ -195,98 +308,20 @@ int main(int argc, char** argv) {
 
   try {
     const int threads = configure_threads(cfg.train.threads);
-    fs::create_directories(run_dir / "checkpoints");
     // The env steps on 1 OpenMP thread (kTrainingEnvThreads; see THREADS above).
     DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, kTrainingEnvThreads);
-    Trainer tr(cfg, env);
-    const fs::path latest = run_dir / "checkpoints" / "latest.pt", metrics = run_dir / "metrics.csv";
-    if (!resume_from.empty()) {
-      const bool exact = tr.load_checkpoint(resume_from);
-      std::fprintf(stderr, "resumed %s at iteration %ld (%s steps)%s\n", resume_from.c_str(), static_cast<long>(tr.iteration()),
-                   human(static_cast<double>(tr.global_step())).c_str(),
-                   exact ? "" : "; the env has no state snapshot, so its episodes restart (not bit-identical to an uninterrupted run)");
-      rewrite_metrics(metrics, tr.iteration());
-    } else {
-      write_file_atomic(metrics.string(), metrics_csv_header() + "\n");
+    if (cfg.train.algo == "ppo") {
+      Trainer tr(cfg, env);
+      return train_loop(tr, cfg, run_dir, resume_from, threads);
     }
-    write_file_atomic((run_dir / "config.toml").string(), to_toml(cfg));
-    std::fprintf(stderr, "otter_train: task %s, %d envs x %d steps per iteration, %s, seed %lu, %s\n  run dir %s\n",
-                 cfg.task.name.c_str(), cfg.train.envs, cfg.ppo.steps_per_env, budget_text(cfg.train).c_str(),
-                 static_cast<unsigned long>(cfg.train.seed),
-                 ("learner workers " + std::to_string(threads) + ", env threads " + std::to_string(kTrainingEnvThreads) + ", " + thread_info()).c_str(),
-                 run_dir.string().c_str());
-
-    if (const double stream = best_shaping_stream(cfg); !(cfg.task.reward.dock_bonus > stream))
-      std::fprintf(stderr,
-                   "otter_train: note: reward.dock_bonus = %g is below the best shaping stream r_max gamma / (1 - gamma) = %.0f:"
-                   " the agent can be paid more for staying near the dock than for docking (docs/training.md)\n",
-                   cfg.task.reward.dock_bonus, stream);
-    std::signal(SIGINT, on_signal);
-    std::signal(SIGTERM, on_signal);
-    const bool tty = ::isatty(STDERR_FILENO);
-    std::ofstream csv(metrics, std::ios::app);
-    const auto t_start = std::chrono::steady_clock::now();
-    const std::int64_t step0 = tr.global_step();
-    const int every = std::max(1, cfg.train.checkpoint_every);
-    std::int64_t last_saved = tr.iteration();
-    auto save = [&](bool permanent) {
-      const std::string bytes = encode_tensors(tr.state_dict());
-      write_file_atomic(latest.string(), bytes);
-      if (permanent) {
-        char name[32];
-        std::snprintf(name, sizeof name, "iter_%06ld.pt", static_cast<long>(tr.iteration()));
-        write_file_atomic((run_dir / "checkpoints" / name).string(), bytes);
-      }
-      last_saved = tr.iteration();
-    };
-    std::string stop_reason;
-    while (true) {
-      if (tr.finished()) {
-        const bool by_steps = cfg.train.total_steps > 0 && tr.global_step() >= cfg.train.total_steps;
-        stop_reason = by_steps ? "reached train.total_steps" : "reached train.minutes";
-        break;
-      }
-      if (g_signal) {
-        stop_reason = g_signal == SIGINT ? "interrupted by SIGINT" : "interrupted by SIGTERM";
-        break;
-      }
-      IterationMetrics m;
-      try {
-        m = tr.iterate();
-      } catch (const NonFiniteError& e) {
-        if (tty) std::fputs("\n", stderr);
-        std::fprintf(stderr, "otter_train: stopping, %s\n  last good checkpoint: %s (iteration %ld)\n", e.what(),
-                     latest.string().c_str(), static_cast<long>(last_saved));
-        return 2;
-      }
-      csv << metrics_csv_row(m) << '\n' << std::flush;
-      const double run_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
-      // Progress towards the budget and the time left: steps at this process's mean speed, or the
-      // time budget, whichever ends the run first.
-      const double speed = static_cast<double>(tr.global_step() - step0) / std::max(run_s, 1e-9);
-      double eta = std::numeric_limits<double>::infinity();
-      if (cfg.train.total_steps > 0)
-        eta = static_cast<double>(cfg.train.total_steps - tr.global_step()) / std::max(speed, 1e-9);
-      if (cfg.train.minutes > 0) eta = std::min(eta, 60 * cfg.train.minutes - tr.wall_s());
-      eta = std::max(eta, 0.0);
-      const double frac = std::min(1.0, std::max(0.0, tr.progress()));
-      if (tty) std::fputs("\r\033[K", stderr);
-      if (m.iteration % std::max(1, cfg.train.log_every) == 0)
-        std::fprintf(stderr, "%s\n", iteration_line(m, frac, eta).c_str());
-      if (tr.iteration() % every == 0) save(tr.iteration() % (10 * every) == 0);
-      if (tty) {
-        const int width = 30, fill = static_cast<int>(frac * width);
-        std::fprintf(stderr, "[%s%s] %5.1f%% %s steps, %s sps, ETA %s", std::string(fill, '#').c_str(),
-                     std::string(width - fill, '.').c_str(), 100 * frac, human(static_cast<double>(tr.global_step())).c_str(),
-                     human(speed).c_str(), clock_str(eta).c_str());
-      }
+    std::unique_ptr<OffPolicyTrainer> tr;
+    try {
+      tr = std::make_unique<OffPolicyTrainer>(cfg, env);
+    } catch (const ConfigError& e) {  // a replay buffer that does not fit
+      std::fprintf(stderr, "otter_train: %s\n", e.what());
+      return 1;
     }
-    if (tty) std::fputs("\r\033[K", stderr);
-    if (last_saved != tr.iteration() || tr.iteration() == 0 || g_signal) save(true);
-    std::fprintf(stderr, "otter_train: %s at iteration %ld (%s steps); checkpoint %s\n", stop_reason.c_str(),
-                 static_cast<long>(tr.iteration()), human(static_cast<double>(tr.global_step())).c_str(), latest.string().c_str());
-    if (g_signal) std::fprintf(stderr, "  continue with: otter_train --resume %s\n", run_dir.string().c_str());
-    return 0;
+    return train_loop(*tr, cfg, run_dir, resume_from, threads);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "\notter_train: %s\n", e.what());
     return 3;

@@ -94,12 +94,31 @@ const torch::Tensor& require_tensor(const TensorDict& d, const std::string& key,
   return it->second;
 }
 
-void check_format_version(const TensorDict& d, const std::string& source) {
+std::string check_format_version(const TensorDict& d, const std::string& source) {
   const auto v = meta_int(d, "meta.format_version", source, std::numeric_limits<std::int64_t>::min(),
                           std::numeric_limits<std::int64_t>::max());
-  if (v != kCheckpointFormatVersion)
+  if (v == kCheckpointFormatVersion) return "ppo";
+  if (v != kOffPolicyFormatVersion)
     throw CheckpointError("checkpoint '" + source + "' has format version " + std::to_string(v) +
-                          ", this build reads " + std::to_string(kCheckpointFormatVersion));
+                          ", this build reads " + std::to_string(kCheckpointFormatVersion) + " (ppo) and " +
+                          std::to_string(kOffPolicyFormatVersion) + " (ddpg, td3)");
+  const std::string algo = meta_bytes(d, "meta.algo", source);
+  if (algo != "ddpg" && algo != "td3")
+    throw CheckpointError("checkpoint '" + source + "': meta.algo is \"" + algo + "\", expected \"ddpg\" or \"td3\"");
+  return algo;
+}
+
+void save_off_policy_meta(TensorDict& d, const RunConfig& cfg, int obs_dim, int act_dim) {
+  const OffPolicyConfig& p = cfg.train.algo == "ddpg" ? cfg.ddpg : cfg.td3;
+  d["meta.format_version"] = int_tensor(kOffPolicyFormatVersion);
+  d["meta.algo"] = bytes_to_tensor(cfg.train.algo);
+  d["meta.obs_dim"] = int_tensor(obs_dim);
+  d["meta.act_dim"] = int_tensor(act_dim);
+  d["meta.actor_hidden"] = int_vec(p.actor_hidden);
+  d["meta.critic_hidden"] = int_vec(p.critic_hidden);
+  d["meta.activation"] = bytes_to_tensor(p.activation);
+  d["meta.norm_obs"] = int_tensor(p.norm_obs ? 1 : 0);
+  d["meta.obs_clip"] = torch::tensor(p.obs_clip, torch::kFloat64);
 }
 
 DeterministicPolicy::DeterministicPolicy(const NetSpec& spec, bool norm_obs, double obs_clip)
@@ -108,7 +127,7 @@ DeterministicPolicy::DeterministicPolicy(const NetSpec& spec, bool norm_obs, dou
 DeterministicPolicy DeterministicPolicy::load(const std::string& path) { return from_tensors(load_tensors(path), path); }
 
 DeterministicPolicy DeterministicPolicy::from_tensors(const TensorDict& d, const std::string& path) {
-  check_format_version(d, path);
+  const std::string algo = check_format_version(d, path);
   NetSpec s;
   s.obs_dim = static_cast<int>(meta_int(d, "meta.obs_dim", path, 1, kMaxWidth));
   s.act_dim = static_cast<int>(meta_int(d, "meta.act_dim", path, 1, kMaxWidth));
@@ -133,10 +152,13 @@ DeterministicPolicy DeterministicPolicy::from_tensors(const TensorDict& d, const
   if (!(obs_clip > 0))
     throw CheckpointError("checkpoint '" + path + "': meta.obs_clip must be > 0, got " + std::to_string(obs_clip));
   DeterministicPolicy p(s, meta_int(d, "meta.norm_obs", path, 0, 1) != 0, obs_clip);
-  // Same layout check as training, restricted to what evaluation needs.
+  p.algo_ = algo;
+  // Same layout check as training, restricted to what evaluation needs (an off-policy
+  // checkpoint's critics take [obs, action]: only its actor is used here).
   DictSpec expected;
   TensorDict mine;
-  for (const auto& np : p.model_->named_parameters()) mine["model." + np.key()] = np.value();
+  for (const auto& np : p.model_->named_parameters())
+    if (algo == "ppo" || np.key().rfind("actor.", 0) == 0) mine["model." + np.key()] = np.value();
   p.norm_.save(mine, "obs_rms");
   TensorDict got;
   for (const auto& [k, v] : mine) {
@@ -150,7 +172,11 @@ DeterministicPolicy DeterministicPolicy::from_tensors(const TensorDict& d, const
       throw CheckpointError("checkpoint '" + path + "': tensor '" + k + "' has non-finite values");
   if ((got.at("obs_rms.var") < 0).any().item<bool>() || (got.at("obs_rms.count") < 0).any().item<bool>())
     throw CheckpointError("checkpoint '" + path + "': the observation normaliser has a negative variance or count");
-  load_policy_params(p.model_, d);
+  {
+    torch::NoGradGuard ng;
+    for (auto& np : p.model_->named_parameters())
+      if (got.count("model." + np.key())) np.value().copy_(got.at("model." + np.key()));
+  }
   p.norm_.load(d, "obs_rms");
   p.config_toml_ = meta_bytes(d, "meta.config_toml", path);
   p.global_step_ = meta_int(d, "progress.global_step", path, 0, std::numeric_limits<std::int64_t>::max());
@@ -162,7 +188,8 @@ void DeterministicPolicy::act(const float* obs, int batch, float* actions) {
   torch::NoGradGuard ng;
   auto o = torch::from_blob(const_cast<float*>(obs), {batch, spec_.obs_dim}, torch::kFloat32);
   auto out = torch::from_blob(actions, {batch, spec_.act_dim}, torch::kFloat32);
-  torch::clamp_out(out, model_->action_mean(norm_.normalize(o)), -1.0, 1.0);
+  if (algo_ == "ppo") torch::clamp_out(out, model_->action_mean(norm_.normalize(o)), -1.0, 1.0);
+  else out.copy_(torch::tanh(model_->action_mean(norm_.normalize(o))));
 }
 
 std::string checkpoint_config_toml(const std::string& path) {
@@ -175,6 +202,9 @@ std::unique_ptr<CheckpointPolicy> CheckpointPolicy::load(const std::string& path
   p->path_ = path;
   p->stochastic_ = stochastic;
   p->det_.emplace(DeterministicPolicy::load(path));  // validates the file and its layout
+  if (stochastic && p->det_->algo() != "ppo")
+    throw CheckpointError("checkpoint '" + path + "' holds a deterministic " + p->det_->algo() +
+                          " actor: stochastic evaluation needs a PPO checkpoint's Gaussian policy");
   if (stochastic) {
     // The deterministic policy already holds the network and the frozen normaliser.
     p->std_ = p->det_->model()->log_std.detach().exp().to(torch::kFloat32).contiguous();

@@ -17,6 +17,10 @@ otter_policy::PolicyData export_policy(const std::string& checkpoint_path) {
 }
 
 otter_policy::PolicyData export_policy(DeterministicPolicy& policy, const std::string& source) {
+  if (policy.algo() != "ppo")
+    throw CheckpointError("checkpoint '" + source + "': a " + policy.algo() +
+                          " actor ends in tanh, which otter_policy's format v1 cannot represent (it clips); only PPO "
+                          "checkpoints can be exported");
   ActorCritic& model = policy.model();
   const NetSpec& spec = policy.spec();
   otter_policy::PolicyData d;

@@ -61,6 +61,8 @@ struct FastTanhImpl : torch::nn::Module {
 };
 TORCH_MODULE(FastTanh);
 
+}  // namespace
+
 torch::nn::Sequential make_mlp(int in, const std::vector<int>& hidden, int out, const std::string& act,
                                double out_gain, at::Generator& gen) {
   if (act != "tanh" && act != "relu")
@@ -84,8 +86,6 @@ torch::nn::Sequential make_mlp(int in, const std::vector<int>& hidden, int out, 
   add_linear(prev, out, out_gain);
   return seq;
 }
-
-}  // namespace
 
 void orthogonal_init(torch::Tensor& w, double gain, at::Generator& gen) {
   const auto rows = w.size(0), cols = w.numel() / rows;

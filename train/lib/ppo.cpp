@@ -164,11 +164,16 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
   return s;
 }
 
-void PPOUpdater::save(TensorDict& d) const {
-  auto& state = const_cast<torch::optim::Adam&>(opt_).state();
-  for (const auto& np : model_->named_parameters()) {
+void PPOUpdater::save(TensorDict& d) const { save_adam(d, opt_, model_->named_parameters(), "optim."); }
+
+void PPOUpdater::load(const TensorDict& d) { load_adam(opt_, model_->named_parameters(), d, "optim."); }
+
+void save_adam(TensorDict& d, const torch::optim::Adam& opt, const torch::OrderedDict<std::string, torch::Tensor>& params,
+               const std::string& prefix) {
+  auto& state = const_cast<torch::optim::Adam&>(opt).state();
+  for (const auto& np : params) {
     const auto& p = np.value();
-    const std::string pre = "optim." + np.key();
+    const std::string pre = prefix + np.key();
     auto it = state.find(state_key(p));
     if (it == state.end()) {  // no step taken yet: Adam's lazy initial state
       d[pre + ".exp_avg"] = torch::zeros_like(p);
@@ -183,11 +188,12 @@ void PPOUpdater::save(TensorDict& d) const {
   }
 }
 
-void PPOUpdater::load(const TensorDict& d) {
-  auto& state = opt_.state();
+void load_adam(torch::optim::Adam& opt, const torch::OrderedDict<std::string, torch::Tensor>& params, const TensorDict& d,
+               const std::string& prefix) {
+  auto& state = opt.state();
   state.clear();
-  for (const auto& np : model_->named_parameters()) {
-    const std::string pre = "optim." + np.key();
+  for (const auto& np : params) {
+    const std::string pre = prefix + np.key();
     auto st = std::make_unique<torch::optim::AdamParamState>();
     st->step(tensor_int(d.at(pre + ".step")));
     st->exp_avg(d.at(pre + ".exp_avg").clone());

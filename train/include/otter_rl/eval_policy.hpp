@@ -31,8 +31,11 @@
 
 namespace otter::rl {
 
-// The checkpoint format this build writes and reads.
+// The checkpoint formats this build writes and reads: 1, PPO (above); 2, an off-policy learner
+// (offpolicy.hpp): the same meta.* entries plus meta.algo ("ddpg" or "td3"), the actor's Linear
+// layers as model.actor.<i> followed by tanh, critics that take [obs, action].
 constexpr std::int64_t kCheckpointFormatVersion = 1;
+constexpr std::int64_t kOffPolicyFormatVersion = 2;
 
 // Write the network's meta.* and model.* entries into `d` (the normaliser writes its own).
 void save_policy(TensorDict& d, const ActorCritic& model, const PPOConfig& p);
@@ -40,8 +43,12 @@ void save_policy(TensorDict& d, const ActorCritic& model, const PPOConfig& p);
 void load_policy_params(ActorCritic& model, const TensorDict& d);
 // d[key], or CheckpointError naming `source` and the missing key.
 const torch::Tensor& require_tensor(const TensorDict& d, const std::string& key, const std::string& source);
-// CheckpointError unless d was written in kCheckpointFormatVersion.
-void check_format_version(const TensorDict& d, const std::string& source);
+// CheckpointError unless d was written in one of the formats above; returns its learner ("ppo",
+// "ddpg" or "td3").
+std::string check_format_version(const TensorDict& d, const std::string& source);
+// The off-policy learner's meta.* entries (format 2): those of save_policy for its actor and
+// critic widths, plus meta.algo.
+void save_off_policy_meta(TensorDict& d, const RunConfig& cfg, int obs_dim, int act_dim);
 
 // A trained policy for evaluation: the actor and the frozen observation normaliser of a checkpoint.
 class DeterministicPolicy {
@@ -52,7 +59,7 @@ class DeterministicPolicy {
   // The same from a decoded checkpoint; `source` names it in messages.
   static DeterministicPolicy from_tensors(const TensorDict& d, const std::string& source);
   // obs: batch x obs_dim raw observations (as the env gives them); writes batch x act_dim actions
-  // clip(mean(normalise(obs)), -1, 1).
+  // clip(mean(normalise(obs)), -1, 1), or tanh(actor(normalise(obs))) for ddpg/td3.
   void act(const float* obs, int batch, float* actions);
   int obs_dim() const { return spec_.obs_dim; }
   int act_dim() const { return spec_.act_dim; }
@@ -62,10 +69,14 @@ class DeterministicPolicy {
   ActorCritic& model() { return model_; }
   const ObsNormalizer& obs_normalizer() const { return norm_; }
   const NetSpec& spec() const { return spec_; }
+  // The learner that wrote it: "ppo", or "ddpg"/"td3" (actor output through tanh; model()'s critic
+  // and log_std are then not the checkpoint's and unused).
+  const std::string& algo() const { return algo_; }
 
  private:
   DeterministicPolicy(const NetSpec& spec, bool norm_obs, double obs_clip);
   NetSpec spec_;
+  std::string algo_ = "ppo";
   ActorCritic model_;
   ObsNormalizer norm_;
   std::string config_toml_;

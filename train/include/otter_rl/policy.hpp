@@ -42,6 +42,11 @@ torch::Tensor gaussian_log_prob(const torch::Tensor& a, const torch::Tensor& mea
 // Entropy of that Gaussian (same for every state): sum(0.5 + 0.5 log(2 pi) + log_std), 0-d.
 torch::Tensor gaussian_entropy(const torch::Tensor& log_std);
 
+// An MLP in -> hidden (activation after each) -> out, orthogonal init (hidden gain sqrt(2), output
+// out_gain, biases 0) drawn from `gen`. Linear layers at even indices: <i>.weight/bias.
+torch::nn::Sequential make_mlp(int in, const std::vector<int>& hidden, int out, const std::string& activation,
+                               double out_gain, at::Generator& gen);
+
 // Fill `w` (rows x cols) with a (semi-)orthogonal matrix times gain (Saxe et al.), like
 // torch.nn.init.orthogonal_ but drawing from `gen`.
 void orthogonal_init(torch::Tensor& w, double gain, at::Generator& gen);

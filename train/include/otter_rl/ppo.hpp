@@ -68,6 +68,13 @@ class PPOUpdater {
   std::unique_ptr<WorkerPool> pool_;
 };
 
+// Adam's moments and step counts of `params` as <prefix><name>.{exp_avg,exp_avg_sq,step} and back
+// (load replaces the state of those parameters; names and shapes already checked).
+void save_adam(TensorDict& d, const torch::optim::Adam& opt, const torch::OrderedDict<std::string, torch::Tensor>& params,
+               const std::string& prefix);
+void load_adam(torch::optim::Adam& opt, const torch::OrderedDict<std::string, torch::Tensor>& params, const TensorDict& d,
+               const std::string& prefix);
+
 // 1 - Var[y - y_pred] / Var[y] (NaN if Var[y] == 0), computed in float64.
 double explained_variance(const torch::Tensor& y_pred, const torch::Tensor& y);
 
