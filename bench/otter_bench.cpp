@@ -11,6 +11,10 @@
 //   train_steps_per_second=<n>  end-to-end Trainer::iterate() (what otter_train runs) with the
 //                               default config and network, after --warmup iterations, over
 //                               --iterations iterations: env steps / wall time of those iterations
+//   gradient_updates_per_second=<n>  with train.algo = "ddpg" or "td3" only (--set
+//                               train.algo=\"td3\"): gradient (critic) updates per second of the
+//                               same iterations; the learner is then OffPolicyTrainer, past its
+//                               learning_starts before timing, and gae_percent is 0
 //   env_step_percent, policy_inference_percent, gae_percent, update_percent, other_percent
 //                               where one iteration's time goes (summed over the measured
 //                               iterations); "other" is the rollout's bookkeeping (action-noise draw,
@@ -34,6 +38,7 @@
 #include "bench_common.hpp"
 #include "otter/config.hpp"
 #include "otter/docking_env.hpp"
+#include "otter_rl/offpolicy.hpp"
 #include "otter_rl/threads.hpp"
 #include "otter_rl/trainer.hpp"
 
@@ -50,6 +55,30 @@ std::string loadavg() {
   std::string a, b, c;
   in >> a >> b >> c;
   return a.empty() ? "unknown" : a + " " + b + " " + c;
+}
+
+// Times `iterations` iterations of a warm learner and prints the training lines of the summary.
+template <class Learner>
+void time_iterations(Learner& tr, int iterations, double steps_per_iteration, bool updates) {
+  double env_s = 0, inf_s = 0, gae_s = 0, upd_s = 0, iter_s = 0, n_updates = 0;
+  std::vector<double> sps;
+  const auto t0 = Clock::now();
+  for (int i = 0; i < iterations; ++i) {
+    const IterationMetrics m = tr.iterate();
+    env_s += m.env_s, inf_s += m.inference_s, gae_s += m.gae_s, upd_s += m.update_s, iter_s += m.iteration_s;
+    n_updates += m.update.minibatches_done;
+    sps.push_back(m.sps);
+  }
+  const double wall = seconds_since(t0);
+  std::sort(sps.begin(), sps.end());
+  std::fprintf(stderr, "  %d iterations in %.3f s; per iteration min %.4g, max %.4g env-steps/s\n", iterations, wall,
+               sps.front(), sps.back());
+  std::printf("train_steps_per_second=%.0f\n", iterations * steps_per_iteration / wall);
+  if (updates) std::printf("gradient_updates_per_second=%.1f\n", n_updates / wall);
+  const double other = std::max(0.0, iter_s - env_s - inf_s - gae_s - upd_s);
+  auto pct = [&](double v) { return 100.0 * v / iter_s; };
+  std::printf("env_step_percent=%.2f\npolicy_inference_percent=%.2f\ngae_percent=%.2f\nupdate_percent=%.2f\nother_percent=%.2f\n",
+              pct(env_s), pct(inf_s), pct(gae_s), pct(upd_s), pct(other));
 }
 
 struct Options {
@@ -135,29 +164,23 @@ int main(int argc, char** argv) {
     // 2. Training iterations, set up as otter_train does.
     const int workers = configure_threads(cfg.train.threads);
     DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, kTrainingEnvThreads);
-    Trainer tr(cfg, env);
-    std::fprintf(stderr, "training: %d envs x %d steps, %d epochs x %d minibatches, learner workers %d, env threads %d, %s\n",
-                 cfg.train.envs, cfg.ppo.steps_per_env, cfg.ppo.epochs, cfg.ppo.minibatches, workers,
-                 kTrainingEnvThreads, thread_info().c_str());
-    for (int i = 0; i < o.warmup; ++i) tr.iterate();
-    double env_s = 0, inf_s = 0, gae_s = 0, upd_s = 0, iter_s = 0;
-    std::vector<double> sps;
-    const auto t0 = Clock::now();
-    for (int i = 0; i < o.iterations; ++i) {
-      const IterationMetrics m = tr.iterate();
-      env_s += m.env_s, inf_s += m.inference_s, gae_s += m.gae_s, upd_s += m.update_s, iter_s += m.iteration_s;
-      sps.push_back(m.sps);
+    if (cfg.train.algo == "ppo") {
+      Trainer tr(cfg, env);
+      std::fprintf(stderr, "training: %d envs x %d steps, %d epochs x %d minibatches, learner workers %d, env threads %d, %s\n",
+                   cfg.train.envs, cfg.ppo.steps_per_env, cfg.ppo.epochs, cfg.ppo.minibatches, workers,
+                   kTrainingEnvThreads, thread_info().c_str());
+      for (int i = 0; i < o.warmup; ++i) tr.iterate();
+      time_iterations(tr, o.iterations, cfg.ppo.steps_per_env * static_cast<double>(cfg.train.envs), false);
+    } else {
+      OffPolicyTrainer tr(cfg, env);
+      const OffPolicyConfig& p = off_policy_config(cfg);
+      std::fprintf(stderr, "training: %s, %d envs x %d steps, %d updates of %d per step, learner workers %d, env threads %d, %s\n",
+                   cfg.train.algo.c_str(), cfg.train.envs, p.steps_per_iter, p.updates_per_step, p.batch_size, workers,
+                   kTrainingEnvThreads, thread_info().c_str());
+      while (tr.global_step() < p.learning_starts) tr.iterate();
+      for (int i = 0; i < o.warmup; ++i) tr.iterate();
+      time_iterations(tr, o.iterations, p.steps_per_iter * static_cast<double>(cfg.train.envs), true);
     }
-    const double wall = seconds_since(t0);
-    const double steps = static_cast<double>(o.iterations) * cfg.ppo.steps_per_env * cfg.train.envs;
-    std::sort(sps.begin(), sps.end());
-    std::fprintf(stderr, "  %d iterations in %.3f s; per iteration min %.4g, max %.4g env-steps/s\n", o.iterations, wall,
-                 sps.front(), sps.back());
-    std::printf("train_steps_per_second=%.0f\n", steps / wall);
-    const double other = std::max(0.0, iter_s - env_s - inf_s - gae_s - upd_s);
-    auto pct = [&](double v) { return 100.0 * v / iter_s; };
-    std::printf("env_step_percent=%.2f\npolicy_inference_percent=%.2f\ngae_percent=%.2f\nupdate_percent=%.2f\nother_percent=%.2f\n",
-                pct(env_s), pct(inf_s), pct(gae_s), pct(upd_s), pct(other));
     return 0;
   } catch (const std::exception& e) {
     std::fprintf(stderr, "otter_bench: %s\n", e.what());

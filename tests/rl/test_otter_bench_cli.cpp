@@ -98,3 +98,20 @@ TEST(OtterBenchCli, BadOptionIsRejected) {
   EXPECT_NE(r.status, 0);
   EXPECT_NE(r.err.find("--envs"), std::string::npos) << r.err;
 }
+
+// An off-policy learner adds its gradient updates per second; the breakdown still sums to 100 %.
+TEST(OtterBenchCli, OffPolicySummaryAddsGradientUpdatesPerSecond) {
+  const Result r = run("--summary --envs 64 --iterations 2 --warmup 0 --env-seconds 0.2 --set 'train.algo=\"td3\"' "
+                       "--set td3.steps_per_iter=4 --set td3.batch_size=64 --set td3.learning_starts=256 "
+                       "--set 'td3.actor_hidden=[16]' --set 'td3.critic_hidden=[16]'");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const auto kv = parse(r.out);
+  ASSERT_TRUE(kv.count("gradient_updates_per_second")) << r.out;
+  EXPECT_GT(kv.at("gradient_updates_per_second"), 0);
+  EXPECT_GT(kv.at("train_steps_per_second"), 0);
+  double sum = 0;
+  for (const char* k : {"env_step_percent", "policy_inference_percent", "gae_percent", "update_percent", "other_percent"})
+    sum += kv.at(k);
+  EXPECT_NEAR(sum, 100.0, 0.05);
+  EXPECT_NE(r.err.find("td3, 64 envs x 4 steps"), std::string::npos) << r.err;
+}
