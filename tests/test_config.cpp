@@ -520,34 +520,44 @@ TEST(RoundTrip, ShippedConfigs) {
 // Every key that to_toml() writes: change it (by the smallest step for doubles) with an
 // override, then == must see the change and the round trip must keep it exactly.
 TEST(RoundTrip, EveryKeyIsComparedAndRoundTripsExactly) {
-  const RunConfig def;
-  const toml::table all = toml::parse(to_toml(def));
-  int keys = 0;
-  auto check = [&](const std::string& key, const toml::node& n) {
-    std::string value;
-    if (auto* d = n.as_floating_point()) value = toml_double(std::nextafter(d->get(), INFINITY));
-    else if (auto* i = n.as_integer()) value = std::to_string(i->get() + 1);
-    else if (auto* b = n.as_boolean()) value = b->get() ? "false" : "true";
-    else if (key == "sim.propeller") value = "\"lag\"";
-    else if (key == "ppo.activation") value = "\"relu\"";
-    else if (auto* s = n.as_string()) value = "\"" + s->get() + "x\"";
-    else if (auto* a = n.as_array()) value = "[" + std::to_string(a->size() ? **a->get(0)->as_integer() : 1) + ", 7]";
-    ASSERT_FALSE(value.empty()) << key;
-    RunConfig c;
-    ASSERT_NO_THROW(apply_override(c, key + "=" + value)) << key << "=" << value;
-    EXPECT_NE(c, def) << key;
-    EXPECT_FALSE(c == def) << key;
-    const RunConfig back = parse_run_config(to_toml(c));
-    EXPECT_EQ(back, c) << key;
-    ++keys;
-  };
-  for (auto&& [k, node] : all) {
-    if (auto* t = node.as_table())
-      for (auto&& [k2, n2] : *t) check(std::string(k.str()) + "." + std::string(k2.str()), n2);
-    else
-      check(std::string(k.str()), node);
+  // Every key of the resolved config of each learner (to_toml writes the active learner's table).
+  for (const std::string algo : {"ppo", "ddpg", "td3"}) {
+    SCOPED_TRACE(algo);
+    RunConfig def;
+    def.train.algo = algo;
+    const toml::table all = toml::parse(to_toml(def));
+    int keys = 0;
+    auto check = [&](const std::string& key, const toml::node& n) {
+      std::string value;
+      auto ends = [&](const std::string& suffix) {
+        return key.size() >= suffix.size() && key.compare(key.size() - suffix.size(), suffix.size(), suffix) == 0;
+      };
+      if (auto* d = n.as_floating_point()) value = toml_double(std::nextafter(d->get(), INFINITY));
+      else if (auto* i = n.as_integer()) value = std::to_string(i->get() + 1);
+      else if (auto* b = n.as_boolean()) value = b->get() ? "false" : "true";
+      else if (key == "sim.propeller") value = "\"lag\"";
+      else if (ends(".activation")) value = n.as_string()->get() == "relu" ? "\"tanh\"" : "\"relu\"";
+      else if (ends(".noise")) value = "\"param\"";
+      else if (key == "train.algo") value = algo == "td3" ? "\"ddpg\"" : "\"td3\"";
+      else if (auto* s = n.as_string()) value = "\"" + s->get() + "x\"";
+      else if (auto* a = n.as_array()) value = "[" + std::to_string(a->size() ? **a->get(0)->as_integer() : 1) + ", 7]";
+      ASSERT_FALSE(value.empty()) << key;
+      RunConfig c = def;
+      ASSERT_NO_THROW(apply_override(c, key + "=" + value)) << key << "=" << value;
+      EXPECT_NE(c, def) << key;
+      EXPECT_FALSE(c == def) << key;
+      const RunConfig back = parse_run_config(to_toml(c));
+      EXPECT_EQ(back, c) << key;
+      ++keys;
+    };
+    for (auto&& [k, node] : all) {
+      if (auto* t = node.as_table())
+        for (auto&& [k2, n2] : *t) check(std::string(k.str()) + "." + std::string(k2.str()), n2);
+      else
+        check(std::string(k.str()), node);
+    }
+    EXPECT_GT(keys, 90);
   }
-  EXPECT_GT(keys, 90);
 }
 
 TEST(Equality, DoublesCompareBitwise) {

@@ -176,7 +176,7 @@ struct PPOConfig {
 // configs/ddpg_thesis.toml is the thesis's DDPG.
 struct OffPolicyConfig {
   // Sizes measured on this 2-core VM (docs/training.md, "Off-policy learners"): TD3's update on
-  // a batch of 4096 costs about 21 ms with [64, 64] networks, 54 ms with [128, 128], 172 ms with
+  // a batch of 4096 costs about 20 ms with [64, 64] networks, 52 ms with [128, 128], 167 ms with
   // [256, 256] (2 workers, machine shared), so the networks are PPO's size, not FastTD3's.
   std::vector<int> actor_hidden{64, 64};   // actor MLP hidden widths, output tanh
   std::vector<int> critic_hidden{64, 64};  // each Q network's hidden widths; input [obs, action]
