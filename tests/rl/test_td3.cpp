@@ -203,7 +203,6 @@ TEST(Td3, ACheckpointIsAnEvaluationPolicyRunningTheTanhActor) {
   } catch (const CheckpointError& e) {
     EXPECT_NE(std::string(e.what()).find("tanh"), std::string::npos) << e.what();
   }
-  // The PPO trainer's loader refuses it by its layout, naming tensors.
   fs::remove_all(dir);
 }
 
