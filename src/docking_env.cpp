@@ -228,7 +228,16 @@ void DockingEnv::set_threads(int threads) {
 double DockingEnv::action_to_n(double a) const { return a >= 0 ? a * model_.n_max : -a * model_.n_min; }
 
 void DockingEnv::set_fixed_init(int env, const EpisodeInit& init) {
-  if (env < 0 || env >= n_) throw std::out_of_range("DockingEnv::set_fixed_init: env out of range");
+  if (env < 0 || env >= n_)
+    throw std::out_of_range("DockingEnv::set_fixed_init: env " + std::to_string(env) + " out of range [0, " +
+                            std::to_string(n_) + ")");
+  const double v[] = {init.x0, init.y0, init.psi0, init.u0, init.V_c, init.beta_c};
+  const char* names[] = {"x0", "y0", "psi0", "u0", "V_c", "beta_c"};
+  for (int k = 0; k < 6; ++k)
+    if (!std::isfinite(v[k]))
+      throw std::invalid_argument(std::string("DockingEnv::set_fixed_init: ") + names[k] + " is not finite");
+  if (init.V_c < 0) throw std::invalid_argument("DockingEnv::set_fixed_init: V_c must be >= 0");
+  if (std::fabs(init.psi0) > 1e5) throw std::invalid_argument("DockingEnv::set_fixed_init: |psi0| must be <= 1e5 rad");
   has_fixed_init_[env] = 1;
   fixed_init_[env] = init;
 }

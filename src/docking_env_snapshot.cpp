@@ -1,4 +1,5 @@
 // DockingEnv's EnvSnapshot: the complete dynamic state as bytes, for bit-exact resume.
+#include <cmath>
 #include <cstring>
 #include <stdexcept>
 #include <string>
@@ -29,6 +30,24 @@ struct Writer {
     std::uint64_t n = v.size();
     pod(n);
     out.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(typename V::value_type));
+  }
+  // EpisodeStats has padding (after env, and after outcome): write each record from a zeroed copy,
+  // so that the snapshot's bytes depend on the values alone (uninitialised padding made two saves
+  // of the same state differ, and sanitizers flag writing it).
+  void vec(std::vector<EpisodeStats>& v, bool /*fixed*/ = true) {
+    std::uint64_t n = v.size();
+    pod(n);
+    for (const EpisodeStats& e : v) {
+      EpisodeStats z;
+      std::memset(static_cast<void*>(&z), 0, sizeof z);
+      z.env = e.env;
+      z.episode = e.episode;
+      z.ret = e.ret;
+      z.length = e.length;
+      z.success = e.success;
+      z.outcome = e.outcome;
+      out.append(reinterpret_cast<const char*>(&z), sizeof z);
+    }
   }
   // A value that must be the same in the env that loads the snapshot (e.g. the config).
   void same(std::string s, const char*) { vec(s, false); }
@@ -125,12 +144,72 @@ std::string DockingEnv::save_state() const {
   return std::move(w.out);
 }
 
+namespace {
+template <class V> bool all_finite(const V& v) {
+  for (const auto& x : v)
+    if (!std::isfinite(x)) return false;
+  return true;
+}
+bool finite_init(const EpisodeInit& e) {
+  return std::isfinite(e.x0) && std::isfinite(e.y0) && std::isfinite(e.psi0) && std::isfinite(e.u0) &&
+         std::isfinite(e.V_c) && std::isfinite(e.beta_c);
+}
+}  // namespace
+
+// The values a step relies on, beyond the layout checked by serialize(): "" if they are valid,
+// else what is wrong. The true state itself may hold anything (a non-finite or huge state ends its
+// episode as diverged in the next step, as after set_true_state).
+std::string DockingEnv::snapshot_problem() const {
+  const int ms = tc_.max_steps;
+  for (int i = 0; i < padded_; ++i) {
+    if (steps_[i] < 0 || steps_[i] > ms)
+      return "episode step " + std::to_string(steps_[i]) + " of env " + std::to_string(i) + " outside [0, " +
+             std::to_string(ms) + "]";
+    if (terminated_[i] > 1 || truncated_[i] > 1) return "a terminated/truncated flag other than 0 or 1";
+    if (outcome_[i] > static_cast<std::uint8_t>(Outcome::diverged)) return "an unknown outcome code";
+    if (!std::isfinite(ret_[i])) return "a non-finite episode return";
+    for (int k = 0; k < 2; ++k)
+      if (!std::isfinite(a_cur_[k][i]) || !std::isfinite(a_prev_[k][i])) return "a non-finite previous action";
+    if (!std::isfinite(Vc_[i]) || !std::isfinite(beta_[i])) return "a non-finite current";
+  }
+  for (int i = 0; i < n_; ++i) {
+    if (episode_[i] < 0) return "a negative episode index";
+    if (has_fixed_init_[i] > 1) return "a fixed-init flag other than 0 or 1";
+    if (!finite_init(init_[i]) || !finite_init(fixed_init_[i])) return "non-finite initial conditions";
+  }
+  if (!all_finite(reward_)) return "a non-finite reward";
+  for (const auto& t : terms_)
+    if (!all_finite(t)) return "a non-finite reward term";
+  if (!all_finite(obs_) || !all_finite(final_obs_)) return "a non-finite observation";
+  if (!all_finite(e_d_prev_)) return "a non-finite previous distance";
+  for (const auto* list : {&finished_, &ended_}) {
+    for (const EpisodeStats& e : *list) {
+      if (list == &finished_ && (e.env < 0 || e.env >= n_)) return "a finished episode of an env out of range";
+      if (e.episode < 0 || e.length < 0 || e.length > ms || !std::isfinite(e.ret) ||
+          e.outcome > static_cast<std::uint8_t>(Outcome::diverged))
+        return "an impossible finished-episode record";
+    }
+  }
+  if (counters_.nonfinite_actions < 0 || counters_.clipped_actions < 0 || counters_.diverged < 0)
+    return "a negative input counter";
+  return {};
+}
+
 void DockingEnv::load_state(const std::string& bytes) {
   Reader check{bytes, false};
   serialize(check);
   if (check.pos != bytes.size()) bad("trailing bytes after the snapshot");
+  // Load, check the values, and put the previous state back if they are impossible (so that a bad
+  // snapshot leaves the env unchanged).
+  const std::string previous = save_state();
   Reader load{bytes, true};
   serialize(load);
+  const std::string problem = snapshot_problem();
+  if (!problem.empty()) {
+    Reader restore{previous, true};
+    serialize(restore);
+    bad(problem);
+  }
 }
 
 }  // namespace otter

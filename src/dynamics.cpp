@@ -211,11 +211,13 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h) {
     pu[l] = un; pv[l] = vn; pw[l] = wn; pp[l] = pn; pq[l] = qn; pr[l] = rn;
     pn1[l] = n1n; pn2[l] = n2n;
 
-    // Non-finite (or absurdly large) state: NaN fails every comparison.
+    // Non-finite (or absurdly large) state: NaN fails every comparison. The bound is 1e15, not
+    // near FLT_MAX: the task squares positions and speeds (1e15^2 = 1e30 is still a float), and
+    // no conversion or reduction downstream may see a magnitude where it stops being defined.
     const T mag = std::abs(xn) + std::abs(yn) + std::abs(zn) + std::abs(phin) + std::abs(thetan) +
                   std::abs(psin) + std::abs(un) + std::abs(vn) + std::abs(wn) + std::abs(pn) +
                   std::abs(qn) + std::abs(rn) + std::abs(n1n) + std::abs(n2n);
-    ok[l] = mag < T(1e30) ? T(1) : T(0);
+    ok[l] = mag < T(1e15) ? T(1) : T(0);
   }
   for (int l = 0; l < kBlock; ++l) bad[l] = static_cast<std::uint8_t>(bad[l] | (ok[l] == T(0)));
 }

@@ -518,3 +518,51 @@ TEST(DockingEnv, DivergedVesselIsResetAndOthersUntouched) {
   }
   for (int i = 0; i < n * env.obs_dim(); ++i) ASSERT_TRUE(std::isfinite(env.obs()[i]));
 }
+
+// A huge but finite state (1e20 m, set mid-episode) is a diverged vessel: counted, reset, a finite
+// failure reward. (With the old bound of 1e30 it passed the dynamics' check and its squared
+// distance overflowed float in the reward.)
+TEST(DockingEnv, HugeFiniteStateIsDiverged) {
+  const int n = 16;
+  DockingEnv env(case3(), n, 3, 1);
+  std::vector<float> act(2 * n, 0.f);
+  env.step(act.data(), act.size());
+  VesselState far = env.true_state(5);
+  far.eta[0] = 1e20;
+  env.set_true_state(5, far);
+  env.step(act.data(), act.size());
+  EXPECT_EQ(env.outcome()[5], static_cast<std::uint8_t>(Outcome::diverged));
+  EXPECT_EQ(env.counters().diverged, 1);
+  EXPECT_TRUE(std::isfinite(env.reward()[5]));
+  for (int t = 0; t < kNumRewardTerms; ++t) EXPECT_TRUE(std::isfinite(env.reward_term(t)[5])) << t;
+  EXPECT_EQ(env.episode_step(5), 0);
+}
+
+TEST(DockingEnv, SetFixedInitChecksItsArguments) {
+  DockingEnv env(case3(), 4, 1, 1);
+  EpisodeInit ok;
+  EXPECT_THROW(env.set_fixed_init(4, ok), std::out_of_range);
+  EXPECT_THROW(env.set_fixed_init(-1, ok), std::out_of_range);
+  for (double EpisodeInit::*f : {&EpisodeInit::x0, &EpisodeInit::y0, &EpisodeInit::psi0, &EpisodeInit::u0,
+                                 &EpisodeInit::V_c, &EpisodeInit::beta_c}) {
+    EpisodeInit bad = ok;
+    bad.*f = std::numeric_limits<double>::quiet_NaN();
+    EXPECT_THROW(env.set_fixed_init(1, bad), std::invalid_argument);
+    bad.*f = std::numeric_limits<double>::infinity();
+    EXPECT_THROW(env.set_fixed_init(1, bad), std::invalid_argument);
+  }
+  EpisodeInit neg = ok;
+  neg.V_c = -0.1;
+  EXPECT_THROW(env.set_fixed_init(1, neg), std::invalid_argument);
+  EpisodeInit spun = ok;
+  spun.psi0 = 2e5;
+  EXPECT_THROW(env.set_fixed_init(1, spun), std::invalid_argument);
+  // A refused init changes nothing; a valid one applies at the next reset.
+  env.reset(1);
+  EXPECT_NE(env.episode_init(1).x0, 7.5);
+  EpisodeInit mine = ok;
+  mine.x0 = 7.5;
+  env.set_fixed_init(1, mine);
+  env.reset(1);
+  EXPECT_EQ(env.episode_init(1).x0, 7.5);
+}

@@ -2,7 +2,12 @@
 // env or a damaged snapshot is refused and changes nothing.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
 #include <cstring>
+#include <limits>
+#include <string>
 #include <vector>
 
 #include "otter/docking_env.hpp"
@@ -27,6 +32,20 @@ std::vector<float> run(DockingEnv& env, int k0, int steps) {
     for (const auto& e : env.finished()) rec.push_back(static_cast<float>(e.ret));
   }
   return rec;
+}
+
+// Every offset where `needle` occurs in `hay`.
+std::vector<std::size_t> find_all(const std::string& hay, const std::string& needle) {
+  std::vector<std::size_t> at;
+  for (std::size_t p = hay.find(needle); p != std::string::npos; p = hay.find(needle, p + 1)) at.push_back(p);
+  return at;
+}
+
+// The snapshot bytes of an array as Writer stores it: its size (u64), then the values.
+template <class T> std::string array_bytes(const T* v, std::uint64_t n) {
+  std::string b(reinterpret_cast<const char*>(&n), sizeof n);
+  b.append(reinterpret_cast<const char*>(v), n * sizeof(T));
+  return b;
 }
 
 bool same(const std::vector<float>& a, const std::vector<float>& b) {
@@ -68,4 +87,83 @@ TEST(DockingEnvSnapshot, RefusesAnotherEnvOrDamagedBytes) {
   EXPECT_THROW(env.load_state(snap + "x"), std::invalid_argument);
   EXPECT_THROW(env.load_state("garbage"), std::invalid_argument);
   EXPECT_EQ(before, env.save_state());
+}
+
+// EpisodeStats has padding; a snapshot must not carry whatever those bytes held: padding set to
+// 0xAA in a snapshot loads and saves back as zeros, and two envs in the same state save the same bytes.
+TEST(DockingEnvSnapshot, EpisodeRecordPaddingIsZeroed) {
+  static_assert(sizeof(EpisodeStats) == 32, "the test below knows EpisodeStats' layout");
+  TaskConfig cfg;
+  cfg.sim.max_steps = 20;
+  DockingEnv a(cfg, 16, 3, 1), b(cfg, 16, 3, 2);
+  run(a, 0, 20);  // every episode ends in step 20: finished() holds 16 records
+  run(b, 0, 20);
+  ASSERT_EQ(a.finished().size(), 16u);
+  const std::string snap = a.save_state();
+  EXPECT_EQ(snap, b.save_state());
+  // Locate the records (finished_ and ended_) by their return, then dirty their padding.
+  std::string dirty = snap;
+  int records = 0;
+  for (const EpisodeStats& e : a.finished()) {
+    const std::string ret(reinterpret_cast<const char*>(&e.ret), sizeof e.ret);
+    for (std::size_t at : find_all(snap, ret)) {
+      const std::size_t start = at - offsetof(EpisodeStats, ret);
+      int env = -1;
+      std::memcpy(&env, snap.data() + start, sizeof env);
+      if (env != e.env) continue;
+      for (std::size_t k = start + sizeof(int); k < start + offsetof(EpisodeStats, episode); ++k) dirty[k] = '\xAA';
+      for (std::size_t k = start + offsetof(EpisodeStats, outcome) + 1; k < start + sizeof(EpisodeStats); ++k)
+        dirty[k] = '\xAA';
+      ++records;
+    }
+  }
+  ASSERT_GE(records, 16);
+  ASSERT_NE(dirty, snap);
+  DockingEnv c(cfg, 16, 9, 1);
+  c.load_state(dirty);
+  EXPECT_EQ(c.save_state(), snap);
+}
+
+// Values a step relies on are checked on load: a negative episode step (an index into the r_n
+// table) or a non-finite reward is refused by name, and the env keeps its state.
+TEST(DockingEnvSnapshot, ImpossibleValuesAreRefused) {
+  TaskConfig cfg;
+  DockingEnv env(cfg, 16, 2, 1);
+  const std::vector<float> zero(32, 0.f);
+  for (int k = 0; k < 5; ++k) env.step(zero.data(), zero.size());
+  for (int i = 0; i < 16; ++i) ASSERT_EQ(env.episode_step(i), 5);
+  const std::string snap = env.save_state();
+  DockingEnv other(cfg, 16, 7, 1);
+  other.step(zero.data(), zero.size());
+  const std::string before = other.save_state();
+
+  const std::vector<std::int32_t> steps(16, 5);
+  const auto at_steps = find_all(snap, array_bytes(steps.data(), 16));
+  ASSERT_EQ(at_steps.size(), 1u);
+  std::string bad = snap;
+  const std::int32_t negative = -3;
+  std::memcpy(&bad[at_steps[0] + 8 + 4 * 6], &negative, sizeof negative);
+  try {
+    other.load_state(bad);
+    ADD_FAILURE() << "a negative episode step was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("episode step -3 of env 6"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(other.save_state(), before);
+
+  const auto at_reward = find_all(snap, array_bytes(env.reward(), 16));
+  ASSERT_EQ(at_reward.size(), 1u);
+  bad = snap;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(&bad[at_reward[0] + 8 + 4 * 11], &nan, sizeof nan);
+  try {
+    other.load_state(bad);
+    ADD_FAILURE() << "a NaN reward was accepted";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("non-finite reward"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(other.save_state(), before);
+  // The unchanged snapshot still loads.
+  other.load_state(snap);
+  EXPECT_EQ(other.save_state(), snap);
 }

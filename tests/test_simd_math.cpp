@@ -159,6 +159,28 @@ TEST(SimdMath, NonFiniteInputGivesNaN) {
   }
 }
 
+// Huge finite angles (a diverging vessel's heading before the divergence check, or a state set
+// from outside): the quadrant's float -> int conversion must stay defined (the sanitizer suite's
+// float-cast-overflow check fails here if it is not) and the results stay in [-1, 1].
+TEST(SimdMath, HugeAnglesAreDefined) {
+  for (double x : {1e17, -1e19, 1e300, -std::numeric_limits<double>::max()}) {
+    double s, c;
+    otter::simd::sincos(x, s, c);
+    EXPECT_LE(std::abs(s), 1.0 + 1e-12) << x;
+    EXPECT_LE(std::abs(c), 1.0 + 1e-12) << x;
+  }
+  for (float x : {4e9f, -1e12f, 1e30f, std::numeric_limits<float>::max(), -std::numeric_limits<float>::max()}) {
+    float s, c;
+    otter::simd::sincos(x, s, c);
+    EXPECT_LE(std::abs(s), 1.0f + 1e-5f) << x;
+    EXPECT_LE(std::abs(c), 1.0f + 1e-5f) << x;
+  }
+  // Below the limit nothing changed: the largest angle that still takes the exact quadrant.
+  float s1, c1;
+  otter::simd::sincos(1.5e9f, s1, c1);
+  EXPECT_NEAR(s1 * s1 + c1 * c1, 1.0f, 1e-5f);
+}
+
 // The scalar call and the same call in a vectorised loop give the same bits (the kernel relies on
 // this: a vessel stepped alone equals the same vessel in a batch).
 __attribute__((noinline)) void scalar_sincos(double x, double& s, double& c) { otter::simd::sincos(x, s, c); }

@@ -77,7 +77,9 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   const std::uint8_t* outcome() const { return outcome_.data(); }
 
   // Evaluation: instead of drawing initial states, start env i's next episodes from `init`
-  // (applies at reset() and at every autoreset of env i until cleared).
+  // (applies at reset() and at every autoreset of env i until cleared). Throws std::out_of_range for
+  // a bad env and std::invalid_argument for a non-finite value, a negative current speed or
+  // |psi0| > 1e5 rad (where the float angle wrapping stops being accurate).
   void set_fixed_init(int env, const EpisodeInit& init);
   void clear_fixed_init(int env);
   // The initial conditions of env i's current episode.
@@ -131,6 +133,7 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   void write_rows(const float* soa, int b, std::uint32_t lanes, float* dst) const;
   // Visits every member that save_state/load_state carry (docking_env_snapshot.cpp).
   template <class Archive> void serialize(Archive& ar);
+  std::string snapshot_problem() const;  // "" if the loaded values are valid (load_state)
 
   TaskConfig cfg_;
   task::TaskConstants tc_;

@@ -50,7 +50,11 @@ inline void sincos(double x, double& s, double& c) {
   using K = detail::SinCosConst<double>;
   // k = nearest integer to x * 2/pi (exact for |x| < 2^50), via the 1.5*2^52 rounding trick.
   const double kf = (x * K::two_over_pi + K::round_magic) - K::round_magic;
-  const std::int64_t q = static_cast<std::int64_t>(kf);
+  // The quadrant from kf limited to +-2^62 (NaN -> 0), so that the conversion is defined for any
+  // x: a NaN, infinite or huge angle (found by the UBSan soak) gives NaN or meaningless but finite
+  // values without undefined behaviour. Bit-identical for |x| < 7e18.
+  const double kq = __builtin_isless(kf, 4.6116860184273879e18) ? kf : 0.0;
+  const std::int64_t q = static_cast<std::int64_t>(__builtin_isgreater(kq, -4.6116860184273879e18) ? kq : 0.0);
   const double r = ((x - kf * K::pio2_1) - kf * K::pio2_2) - kf * K::pio2_3;
   const double z = r * r;
   const double sp = r + r * z * (K::S1 + z * (K::S2 + z * (K::S3 + z * (K::S4 + z * (K::S5 + z * K::S6)))));
@@ -66,7 +70,10 @@ inline void sincos(double x, double& s, double& c) {
 inline void sincos(float x, float& s, float& c) {
   using K = detail::SinCosConst<float>;
   const float kf = (x * K::two_over_pi + K::round_magic) - K::round_magic;
-  const std::int32_t q = static_cast<std::int32_t>(kf);
+  // As in the double version: the quadrant from kf limited to +-2^30 (NaN -> 0), so that the
+  // conversion is defined for any x. Bit-identical for |x| < 1.6e9.
+  const float kq = __builtin_isless(kf, 1073741824.0f) ? kf : 0.0f;
+  const std::int32_t q = static_cast<std::int32_t>(__builtin_isgreater(kq, -1073741824.0f) ? kq : 0.0f);
   const float r = ((x - kf * K::pio2_1) - kf * K::pio2_2) - kf * K::pio2_3;
   const float z = r * r;
   const float sp = r + r * z * (-1.6666654611e-1f + z * (8.3321608736e-3f + z * -1.9515295891e-4f));
