@@ -21,10 +21,13 @@
 // => every LibTorch op single-threaded, K learner workers, env on 1 thread: iterate() 0.70 s
 //    = ~370k env steps/s end-to-end with K = 2 (217k with K = 1) when the machine is quiet
 //    (4 x 4 minibatches; with the 4 x 16 default 0.73 s, 359k: docs/performance.md).
+#include <signal.h>
+#include <sys/types.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -34,6 +37,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <iterator>
 #include <limits>
 #include <sstream>
 #include <string>
@@ -112,22 +116,53 @@ std::string iteration_line(const IterationMetrics& m, double progress, double et
   return buf;
 }
 
-// Keep the rows of iterations <= last (a resumed run rewrites what came after its checkpoint).
+// Keep the whole rows of iterations <= last (a resumed run rewrites what came after its
+// checkpoint). A process killed while appending leaves a partial last row (no newline, possibly a
+// prefix that still parses, "12,3" of "12,393216,..."): only newline-terminated rows with the
+// header's number of fields and a numeric iteration count.
 void rewrite_metrics(const fs::path& path, std::int64_t last) {
-  std::vector<std::string> keep;
-  std::ifstream in(path);
-  std::string line;
-  bool header = true;
-  while (std::getline(in, line)) {
-    if (header) {
-      header = false;
-      continue;
-    }
-    if (!line.empty() && std::stoll(line.substr(0, line.find(','))) <= last) keep.push_back(line);
+  std::string text;
+  {
+    std::ifstream in(path, std::ios::binary);
+    text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
   }
-  std::string out = metrics_csv_header() + "\n";
-  for (const auto& l : keep) out += l + "\n";
+  const std::string header = metrics_csv_header();
+  const auto fields = std::count(header.begin(), header.end(), ',');
+  std::string out = header + "\n";
+  std::size_t pos = text.find('\n');  // skip the header line
+  while (pos != std::string::npos && pos + 1 < text.size()) {
+    const std::size_t end = text.find('\n', pos + 1);
+    if (end == std::string::npos) break;  // a partial row: dropped
+    const std::string line = text.substr(pos + 1, end - pos - 1);
+    pos = end;
+    if (line.empty() || std::count(line.begin(), line.end(), ',') != fields) continue;
+    const std::string it = line.substr(0, line.find(','));
+    if (it.empty() || it.find_first_not_of("0123456789") != std::string::npos || it.size() > 18) continue;
+    if (std::stoll(it) <= last) out += line + "\n";
+  }
   write_file_atomic(path.string(), out);
+}
+
+// Remove the temporary files of atomic writes (".<name>.tmp.<pid>", write_file_atomic) that a
+// killed process left in `dir`, unless their writer is still alive. Returns how many it removed.
+int remove_stale_temp_files(const fs::path& dir) {
+  int removed = 0;
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) return 0;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    const std::string name = entry.path().filename().string();
+    const std::size_t at = name.rfind(".tmp.");
+    if (name.empty() || name[0] != '.' || at == std::string::npos || !entry.is_regular_file(ec)) continue;
+    const std::string pid = name.substr(at + 5);
+    if (pid.empty() || pid.find_first_not_of("0123456789") != std::string::npos || pid.size() > 9) continue;
+    const long p = std::stol(pid);
+    if (p != static_cast<long>(::getpid()) && ::kill(static_cast<pid_t>(p), 0) == 0) continue;  // a live writer
+    if (fs::remove(entry.path(), ec)) {
+      std::fprintf(stderr, "otter_train: removed %s (left by a killed write)\n", entry.path().string().c_str());
+      ++removed;
+    }
+  }
+  return removed;
 }
 
 struct Options {
@@ -196,6 +231,8 @@ int main(int argc, char** argv) {
   try {
     const int threads = configure_threads(cfg.train.threads);
     fs::create_directories(run_dir / "checkpoints");
+    remove_stale_temp_files(run_dir);
+    remove_stale_temp_files(run_dir / "checkpoints");
     // The env steps on 1 OpenMP thread (kTrainingEnvThreads; see THREADS above).
     DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, kTrainingEnvThreads);
     Trainer tr(cfg, env);
@@ -229,14 +266,17 @@ int main(int argc, char** argv) {
     const std::int64_t step0 = tr.global_step();
     const int every = std::max(1, cfg.train.checkpoint_every);
     std::int64_t last_saved = tr.iteration();
+    // iter_N.pt before latest.pt: a kill between the two then leaves latest.pt at the previous
+    // checkpoint, and the resumed run writes iter_N.pt again (the other order lost iter_N.pt for
+    // good: latest.pt was already past it). scripts/kill_test.sh checks both.
     auto save = [&](bool permanent) {
       const std::string bytes = encode_tensors(tr.state_dict());
-      write_file_atomic(latest.string(), bytes);
       if (permanent) {
         char name[32];
         std::snprintf(name, sizeof name, "iter_%06ld.pt", static_cast<long>(tr.iteration()));
         write_file_atomic((run_dir / "checkpoints" / name).string(), bytes);
       }
+      write_file_atomic(latest.string(), bytes);
       last_saved = tr.iteration();
     };
     std::string stop_reason;

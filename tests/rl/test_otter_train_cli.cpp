@@ -100,6 +100,39 @@ TEST(OtterTrainCli, RunDirLayoutAndResume) {
   fs::remove(log);
 }
 
+// What a SIGKILL can leave behind (scripts/kill_test.sh kills real runs): a partial last row in
+// metrics.csv (here a prefix that still parses, "2,40" of the next row, plus a garbled row) and
+// the temporary file of an interrupted atomic write. Resume keeps whole rows only, removes the
+// temporary file (its writer is dead) and leaves a live writer's alone.
+TEST(OtterTrainCli, ResumeCleansWhatAKilledRunLeft) {
+  ASSERT_TRUE(fs::exists(kExe)) << kExe;
+  const fs::path dir = fresh_dir("killed"), log = dir.string() + ".log";
+  ASSERT_EQ(run({"--envs", "64", "--total-steps", "8192", "--seed", "2", "--threads", "1", "--run-dir", dir.string()}, log), 0)
+      << slurp(log);
+  const std::string whole = slurp(dir / "metrics.csv");
+  ASSERT_EQ(csv_rows(dir / "metrics.csv"), 2);
+  {
+    std::ofstream csv(dir / "metrics.csv", std::ios::app);
+    csv << "2,x\n" << "2,40";  // a garbled row, then a partial one without its newline
+  }
+  // A dead writer's temp file (pid 0x3ffffffe is above any pid_max) and a live one's (ours).
+  const fs::path stale = dir / "checkpoints" / ".latest.pt.tmp.1073741822";
+  const fs::path live = dir / "checkpoints" / (".latest.pt.tmp." + std::to_string(::getpid()));
+  std::ofstream(stale) << "partial";
+  std::ofstream(live) << "being written";
+  ASSERT_EQ(run({"--resume", dir.string(), "--total-steps", "12288"}, log), 0) << slurp(log);
+  EXPECT_FALSE(fs::exists(stale));
+  EXPECT_TRUE(fs::exists(live));
+  EXPECT_NE(slurp(log).find("removed " + stale.string()), std::string::npos) << slurp(log);
+  const std::string after = slurp(dir / "metrics.csv");
+  EXPECT_EQ(csv_rows(dir / "metrics.csv"), 3) << after;
+  EXPECT_EQ(after.substr(0, whole.size()), whole);  // the whole rows kept as they were
+  EXPECT_EQ(after.find("2,x"), std::string::npos) << after;
+  EXPECT_EQ(after.back(), '\n');
+  fs::remove_all(dir);
+  fs::remove(log);
+}
+
 // A time budget alone lifts the step limit, says so at the start, anneals the learning rate over
 // the minutes, and stops on the minutes; each iteration line shows progress and the time left.
 TEST(OtterTrainCli, TimeBudgetSpansTheScheduleAndSaysWhichLimitEndsTheRun) {
