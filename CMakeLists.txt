@@ -16,6 +16,35 @@ if(OTTER_FUZZ)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
+# Sanitizers for the whole build (scripts/sanitize.sh): a comma-separated list of address and
+# undefined, e.g. -DOTTER_SANITIZE=address,undefined. UBSan findings abort (-fno-sanitize-recover);
+# float-cast-overflow (a float -> int conversion out of range, e.g. of a NaN angle) is added to
+# "undefined" because GCC's -fsanitize=undefined leaves it out. The flags are also on the installed
+# libraries' link interface, so a consumer of this build's package links the runtimes too.
+set(OTTER_SANITIZE "" CACHE STRING "Sanitizers for every target: address, undefined or address,undefined (empty: none)")
+set(OTTER_SANITIZE_FLAGS "")
+if(OTTER_SANITIZE)
+  if(OTTER_FUZZ)
+    message(FATAL_ERROR "OTTER_SANITIZE and OTTER_FUZZ are exclusive (the fuzz build has ASan and UBSan already)")
+  endif()
+  string(REPLACE "," ";" _otter_san_list "${OTTER_SANITIZE}")
+  list(REMOVE_DUPLICATES _otter_san_list)
+  foreach(_san IN LISTS _otter_san_list)
+    if(_san STREQUAL "address")
+      list(APPEND OTTER_SANITIZE_FLAGS -fsanitize=address)
+    elseif(_san STREQUAL "undefined")
+      list(APPEND OTTER_SANITIZE_FLAGS -fsanitize=undefined,float-cast-overflow -fno-sanitize-recover=undefined,float-cast-overflow)
+    else()
+      message(FATAL_ERROR "OTTER_SANITIZE: unknown sanitizer '${_san}' in '${OTTER_SANITIZE}' "
+                          "(a comma-separated list of: address, undefined)")
+    endif()
+  endforeach()
+  list(APPEND OTTER_SANITIZE_FLAGS -fno-omit-frame-pointer)
+  add_compile_options(${OTTER_SANITIZE_FLAGS})
+  add_link_options(${OTTER_SANITIZE_FLAGS})
+  message(STATUS "otter-dock: sanitizers ${OTTER_SANITIZE} (${OTTER_SANITIZE_FLAGS})")
+endif()
+
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
@@ -88,10 +117,17 @@ target_link_libraries(otter_core PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX
 # every user of the library must compile with the same ones (also projects using the package).
 target_compile_options(otter_core PUBLIC $<$<BOOL:${OTTER_NATIVE}>:-march=native>)
 set_target_properties(otter_core PROPERTIES POSITION_INDEPENDENT_CODE ON)
+if(OTTER_SANITIZE_FLAGS)
+  target_link_options(otter_core INTERFACE ${OTTER_SANITIZE_FLAGS})
+endif()
 if(OTTER_VEC_REPORT)
   set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/src/dynamics.cpp PROPERTIES
                               COMPILE_OPTIONS "-fopt-info-vec-optimized")
 endif()
+
+# tools/otter_soak: the adversarial soak of the batched env (scripts/soak.sh).
+add_executable(otter_soak tools/otter_soak.cpp)
+target_link_libraries(otter_soak PRIVATE otter_core otter_options CLI11::CLI11)
 
 if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/tools/otter_rollout.cpp)
   add_executable(otter_rollout tools/otter_rollout.cpp)
@@ -106,6 +142,9 @@ target_include_directories(otter_policy PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT
                                                $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/otter_policy>)
 target_link_libraries(otter_policy PRIVATE otter_options)
 set_target_properties(otter_policy PROPERTIES POSITION_INDEPENDENT_CODE ON)
+if(OTTER_SANITIZE_FLAGS)
+  target_link_options(otter_policy INTERFACE ${OTTER_SANITIZE_FLAGS})
+endif()
 # The example control loop links the embedded library and nothing else.
 add_executable(control_loop examples/embedded/control_loop.cpp)
 target_link_libraries(control_loop PRIVATE otter_policy otter_options)
@@ -124,6 +163,9 @@ if(OTTER_WITH_TORCH)
   target_link_libraries(otter_rl PUBLIC otter_core otter_policy ${TORCH_LIBRARIES} PRIVATE otter_options)
   set_target_properties(otter_rl PROPERTIES POSITION_INDEPENDENT_CODE ON)  # linked into the Python module
 
+  # tools/otter_ckpt: checks that checkpoints load for --resume, prints digests (kill_test.sh).
+  add_executable(otter_ckpt tools/otter_ckpt.cpp)
+  target_link_libraries(otter_ckpt PRIVATE otter_rl otter_options CLI11::CLI11)
   foreach(tool otter_train otter_eval otter_export)
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/train/${tool}.cpp)
       add_executable(${tool} train/${tool}.cpp)
@@ -163,6 +205,7 @@ if(OTTER_WITH_TORCH)
   # The headline throughput command (not a Google Benchmark suite; built with or without the bench).
   add_executable(otter_bench bench/otter_bench.cpp)
   target_link_libraries(otter_bench PRIVATE otter_rl otter_options CLI11::CLI11)
+  target_include_directories(otter_bench PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/bench)  # aos_env.hpp (--baseline)
 endif()
 
 # ---- Python module otter_dock (build/python/otter_dock; PYTHONPATH=build/python) -------------
@@ -231,6 +274,16 @@ if(OTTER_BUILD_TESTS)
   add_test(NAME embedded.standalone_compile
            COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fno-exceptions -fno-rtti -Wall -Wextra -Wpedantic -Werror
                    -fsyntax-only ${CMAKE_CURRENT_SOURCE_DIR}/embedded/otter_policy.cpp)
+  # Reliability (docs/reliability.md), CI's short budgets: the adversarial soak of the env for 1e6
+  # env steps and 10 SIGKILLs of otter_train (scripts/soak.sh and scripts/kill_test.sh run more).
+  add_test(NAME reliability.soak COMMAND otter_soak --steps 1000000)
+  set_tests_properties(reliability.soak PROPERTIES LABELS reliability TIMEOUT 900)
+  if(OTTER_WITH_TORCH)
+    add_test(NAME reliability.kill_test COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/scripts/kill_test.sh --kills 10
+                                                --iterations 12)
+    set_tests_properties(reliability.kill_test PROPERTIES LABELS reliability TIMEOUT 900
+                         ENVIRONMENT "BUILD_DIR=${CMAKE_BINARY_DIR}")
+  endif()
   if(OTTER_PYTHON_BUILT)
     # The Python module's tests (pytest, Debian python3-pytest), one ctest entry.
     add_test(NAME python.otter_dock COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider

@@ -15,6 +15,14 @@
 //                               where one iteration's time goes (summed over the measured
 //                               iterations); "other" is the rollout's bookkeeping (action-noise draw,
 //                               reward scaling, observation normaliser, copies, checks)
+// With --baseline, also the machine's speed at the same moment (scripts/perf_gate.sh divides by it):
+//   aos_env_steps_per_second=<n> the plain array-of-structs env step (bench/aos_env.hpp), same task,
+//                               envs and threads, its windows interleaved with the env's
+//   gemm_per_second=<n>         a fixed LibTorch GEMM ([4096 x 64] x [64 x 64], float, one thread,
+//                               as the learner's ops run) per second, measured before and after
+//                               the training iterations (the mean)
+//   env_ratio=<r>, train_ratio=<r>  env_steps_per_second / aos_env_steps_per_second and
+//                               train_steps_per_second / gemm_per_second
 // stderr: what was measured (config, threads, machine load) and the per-iteration spread.
 //
 // The trainer is set up exactly as otter_train sets it up (configure_threads(train.threads),
@@ -27,10 +35,12 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
+#include <memory>
 #include <string>
 #include <thread>
 #include <vector>
 
+#include "aos_env.hpp"
 #include "bench_common.hpp"
 #include "otter/config.hpp"
 #include "otter/docking_env.hpp"
@@ -60,12 +70,17 @@ struct Options {
   int threads = -1;      // learner workers (train.threads); -1 = the config's
   int env_threads = 0;   // OpenMP threads of the env measurement; 0 = all cores
   bool summary = false;
+  bool baseline = false;
 };
 
-// Median env-steps/s of 5 windows of env_seconds / 5 each.
-double measure_env(const RunConfig& cfg, int envs, int threads, double seconds) {
+// Median env-steps/s of 5 windows of env_seconds / 5 each. With `aos`, the AoS baseline env is
+// measured too, one window of it after each window of the env (so both see the same machine
+// load); its median goes to *aos_sps.
+double measure_env(const RunConfig& cfg, int envs, int threads, double seconds, double* aos_sps = nullptr) {
   DockingEnv env(cfg.task, envs, cfg.train.seed, threads);
   env.reset(cfg.train.seed);
+  std::unique_ptr<bench::AosDockingEnv> aos;
+  if (aos_sps) aos = std::make_unique<bench::AosDockingEnv>(cfg.task, envs, cfg.train.seed, threads);
   constexpr int kPool = 4, kWindows = 5;
   const auto pool = bench::action_pool(envs, kPool, cfg.train.seed);
   std::int64_t k = 0;
@@ -73,22 +88,60 @@ double measure_env(const RunConfig& cfg, int envs, int threads, double seconds) 
     const auto& a = pool[k++ % kPool];
     env.step(a.data(), a.size());
   };
+  std::int64_t ka = 0;
+  auto step_aos = [&] {
+    const auto& a = pool[ka++ % kPool];
+    aos->step(a.data(), a.size());
+  };
   for (const auto t0 = Clock::now(); k < 20 || seconds_since(t0) < 0.1;) step();  // warm-up
-  std::vector<double> rates;
-  for (int w = 0; w < kWindows; ++w) {
+  if (aos)
+    for (const auto t0 = Clock::now(); ka < 5 || seconds_since(t0) < 0.1;) step_aos();
+  auto window = [&](auto&& f) {
     std::int64_t n = 0;
     const auto t0 = Clock::now();
     double dt = 0;
     do {
-      step();
+      f();
       ++n;
     } while ((dt = seconds_since(t0)) < seconds / kWindows);
-    rates.push_back(static_cast<double>(n) * envs / dt);
+    return static_cast<double>(n) * envs / dt;
+  };
+  std::vector<double> rates, aos_rates;
+  for (int w = 0; w < kWindows; ++w) {
+    rates.push_back(window(step));
+    if (aos) aos_rates.push_back(window(step_aos));
   }
   std::sort(rates.begin(), rates.end());
   std::fprintf(stderr, "  env windows: min %.4g, median %.4g, max %.4g env-steps/s\n", rates.front(),
                rates[kWindows / 2], rates.back());
+  if (aos) {
+    std::sort(aos_rates.begin(), aos_rates.end());
+    std::fprintf(stderr, "  AoS baseline windows: min %.4g, median %.4g, max %.4g env-steps/s\n", aos_rates.front(),
+                 aos_rates[kWindows / 2], aos_rates.back());
+    *aos_sps = aos_rates[kWindows / 2];
+  }
   return rates[kWindows / 2];
+}
+
+// GEMMs per second of a fixed [4096 x 64] x [64 x 64] float product (LibTorch, on the calling
+// thread's settings: one thread after configure_threads), median of 5 windows of 0.1 s.
+double measure_gemm() {
+  torch::manual_seed(0);
+  const torch::Tensor a = torch::randn({4096, 64}), b = torch::randn({64, 64});
+  torch::Tensor c = torch::mm(a, b);
+  std::vector<double> rates;
+  for (int w = 0; w < 5; ++w) {
+    std::int64_t n = 0;
+    const auto t0 = Clock::now();
+    double dt = 0;
+    do {
+      torch::mm_out(c, a, b);
+      ++n;
+    } while ((dt = seconds_since(t0)) < 0.1);
+    rates.push_back(static_cast<double>(n) / dt);
+  }
+  std::sort(rates.begin(), rates.end());
+  return rates[2];
 }
 
 }  // namespace
@@ -97,6 +150,8 @@ int main(int argc, char** argv) {
   CLI::App app{"Headline throughput of otter-dock: env steps/s and training steps/s (see the file's header)."};
   Options o;
   app.add_flag("--summary", o.summary, "print the headline figures (the default and only mode)");
+  app.add_flag("--baseline", o.baseline,
+               "also measure the machine's speed now: the AoS env and a fixed LibTorch GEMM, and the ratios to them");
   app.add_option("--config", o.configs, "TOML config file(s), merged in order (default: built-in defaults = case 3)");
   app.add_option("--set", o.sets, "override one key, TOML value syntax: --set ppo.epochs=2 (repeatable)");
   app.add_option("--envs", o.envs, "envs for both measurements")->check(CLI::PositiveNumber);
@@ -128,8 +183,10 @@ int main(int argc, char** argv) {
 
     // 1. The env step alone, all cores (before the learner's thread settings are applied).
     std::fprintf(stderr, "env step: %d OpenMP threads, float, %.1f s\n", env_threads, o.env_seconds);
-    const double env_sps = measure_env(cfg, o.envs, env_threads, o.env_seconds);
+    double aos_sps = 0;
+    const double env_sps = measure_env(cfg, o.envs, env_threads, o.env_seconds, o.baseline ? &aos_sps : nullptr);
     std::printf("env_steps_per_second=%.0f\n", env_sps);
+    if (o.baseline) std::printf("aos_env_steps_per_second=%.0f\n", aos_sps);
     std::fflush(stdout);
 
     // 2. Training iterations, set up as otter_train does.
@@ -140,6 +197,7 @@ int main(int argc, char** argv) {
                  cfg.train.envs, cfg.ppo.steps_per_env, cfg.ppo.epochs, cfg.ppo.minibatches, workers,
                  kTrainingEnvThreads, thread_info().c_str());
     for (int i = 0; i < o.warmup; ++i) tr.iterate();
+    const double gemm0 = o.baseline ? measure_gemm() : 0.0;
     double env_s = 0, inf_s = 0, gae_s = 0, upd_s = 0, iter_s = 0;
     std::vector<double> sps;
     const auto t0 = Clock::now();
@@ -154,6 +212,13 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "  %d iterations in %.3f s; per iteration min %.4g, max %.4g env-steps/s\n", o.iterations, wall,
                  sps.front(), sps.back());
     std::printf("train_steps_per_second=%.0f\n", steps / wall);
+    if (o.baseline) {
+      const double gemm1 = measure_gemm();
+      const double gemm = 0.5 * (gemm0 + gemm1);
+      std::fprintf(stderr, "  GEMM [4096x64]x[64x64]: %.4g/s before, %.4g/s after the training iterations\n", gemm0, gemm1);
+      std::printf("gemm_per_second=%.1f\nenv_ratio=%.6g\ntrain_ratio=%.6g\n", gemm, env_sps / aos_sps,
+                  steps / wall / gemm);
+    }
     const double other = std::max(0.0, iter_s - env_s - inf_s - gae_s - upd_s);
     auto pct = [&](double v) { return 100.0 * v / iter_s; };
     std::printf("env_step_percent=%.2f\npolicy_inference_percent=%.2f\ngae_percent=%.2f\nupdate_percent=%.2f\nother_percent=%.2f\n",

@@ -86,6 +86,22 @@ TEST(OtterBenchCli, SummaryPrintsHeadlineAndBreakdown) {
   EXPECT_NE(r.err.find("64 envs x 8 steps"), std::string::npos) << r.err;
 }
 
+// --baseline (scripts/perf_gate.sh): the machine's speed at the same moment and the ratios to it.
+TEST(OtterBenchCli, BaselineAddsTheMachineAndTheRatios) {
+  const Result r = run("--summary --baseline --envs 64 --iterations 2 --warmup 0 --env-seconds 0.2 --set ppo.steps_per_env=8");
+  ASSERT_EQ(r.status, 0) << r.err;
+  const auto kv = parse(r.out);
+  for (const char* k : {"env_steps_per_second", "aos_env_steps_per_second", "train_steps_per_second", "gemm_per_second",
+                        "env_ratio", "train_ratio"}) {
+    ASSERT_TRUE(kv.count(k)) << k << " missing in\n" << r.out;
+    EXPECT_GT(kv.at(k), 0) << k;
+  }
+  EXPECT_NEAR(kv.at("env_ratio"), kv.at("env_steps_per_second") / kv.at("aos_env_steps_per_second"),
+              1e-4 * kv.at("env_ratio"));
+  EXPECT_NEAR(kv.at("train_ratio"), kv.at("train_steps_per_second") / kv.at("gemm_per_second"), 1e-4 * kv.at("train_ratio"));
+  EXPECT_NE(r.err.find("AoS baseline windows"), std::string::npos) << r.err;
+}
+
 TEST(OtterBenchCli, BadConfigKeyIsNamed) {
   const Result r = run("--summary --envs 64 --set ppo.no_such_key=1");
   EXPECT_EQ(r.status, 1);
