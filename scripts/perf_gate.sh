@@ -16,7 +16,7 @@
 # otter_bench arguments, e.g. "--envs 1024 --iterations 2").
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { sed -n '2,17p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; }
 update=0 margin=0.25 runs=3
 while [[ $# -gt 0 ]]; do
   case "$1" in

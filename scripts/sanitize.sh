@@ -11,12 +11,10 @@
 #   ASAN_OPTIONS=detect_leaks=1:..., LSAN_OPTIONS=suppressions=tests/sanitizer/lsan.supp: leaks are
 #   findings except LibTorch's, libgomp's and CPython's own allocations kept until exit (that file
 #   names only those libraries, never our code).
-# Tests that are slow under ASan read a smaller size from the environment (OTTER_TEST_SCALE=small,
-# set here): they still run and assert, on fewer steps.
 # Environment: SAN_DIR, CXX (default g++), SAN_JOBS (default nproc).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,14p' "$0" | sed 's/^# \{0,1\}//'; }
 build_only=0 sanitizers=address,undefined regex="" jobs="${SAN_JOBS:-$(nproc)}"
 while [[ $# -gt 0 ]]; do
   case "$1" in
@@ -34,12 +32,13 @@ done
 bash scripts/setup.sh >/dev/null
 
 dir="${SAN_DIR:-build-asan}"
+mkdir -p "$dir"
 start=$(date +%s)
 CXX="${CXX:-g++}" cmake -S . -B "$dir" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
   -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1" -DOTTER_SANITIZE="$sanitizers" \
-  -DOTTER_PYTHON=OFF -DOTTER_BUILD_BENCH=OFF >"$dir.configure.log" 2>&1 || {
-  cat "$dir.configure.log" >&2; exit 1; }
-cmake --build "$dir" -j"$jobs" >"$dir.build.log" 2>&1 || { tail -40 "$dir.build.log" >&2; echo "sanitize.sh: build failed (log $dir.build.log)" >&2; exit 1; }
+  -DOTTER_PYTHON=OFF -DOTTER_BUILD_BENCH=OFF >"$dir/sanitize.configure.log" 2>&1 || {
+  cat "$dir/sanitize.configure.log" >&2; exit 1; }
+cmake --build "$dir" -j"$jobs" >"$dir/sanitize.build.log" 2>&1 || { tail -40 "$dir/sanitize.build.log" >&2; echo "sanitize.sh: build failed (log $dir/sanitize.build.log)" >&2; exit 1; }
 built=$(date +%s)
 echo "sanitize.sh: built $dir ($sanitizers) in $((built - start)) s"
 [[ $build_only -eq 1 ]] && exit 0
@@ -47,7 +46,6 @@ echo "sanitize.sh: built $dir ($sanitizers) in $((built - start)) s"
 export UBSAN_OPTIONS=halt_on_error=1:print_stacktrace=1
 export ASAN_OPTIONS=detect_leaks=1:abort_on_error=1:strict_string_checks=1:check_initialization_order=1
 export LSAN_OPTIONS="suppressions=$PWD/tests/sanitizer/lsan.supp:print_suppressions=0"
-export OTTER_TEST_SCALE=small
 args=(--test-dir "$dir" --output-on-failure -j"$jobs")
 [[ -n "$regex" ]] && args+=(-R "$regex")
 status=0

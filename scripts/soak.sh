@@ -11,7 +11,7 @@
 # Environment: BUILD_DIR (default build; built first if otter_soak is missing).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; }
 args=(--steps 1e8)
 while [[ $# -gt 0 ]]; do
   case "$1" in
