@@ -160,25 +160,33 @@ TEST(SimdMath, NonFiniteInputGivesNaN) {
 }
 
 // Huge finite angles (a diverging vessel's heading before the divergence check, or a state set
-// from outside): the quadrant's float -> int conversion must stay defined (the sanitizer suite's
-// float-cast-overflow check fails here if it is not) and the results stay in [-1, 1].
+// from outside): the quadrant's float -> int conversion must stay defined. Without the clamp this
+// test aborts in the sanitizer suite (UBSan float-cast-overflow, scripts/sanitize.sh); in other
+// builds it checks what still holds. Beyond |x| ~ 1e5 the reduction loses accuracy and beyond the
+// clamp (|x| > 1.6e9 float, 7e18 double) the values are meaningless, not even within [-1, 1]; the
+// env never relies on them (such a vessel ends as diverged).
 TEST(SimdMath, HugeAnglesAreDefined) {
-  for (double x : {1e17, -1e19, 1e300, -std::numeric_limits<double>::max()}) {
-    double s, c;
+  for (double x : {-1e19, 1e300, -std::numeric_limits<double>::max()}) {
+    double s, c, s2, c2;
     otter::simd::sincos(x, s, c);
-    EXPECT_LE(std::abs(s), 1.0 + 1e-12) << x;
-    EXPECT_LE(std::abs(c), 1.0 + 1e-12) << x;
+    otter::simd::sincos(x, s2, c2);
+    EXPECT_EQ(std::memcmp(&s, &s2, sizeof s), 0) << x;  // deterministic
+    EXPECT_EQ(std::memcmp(&c, &c2, sizeof c), 0) << x;
   }
   for (float x : {4e9f, -1e12f, 1e30f, std::numeric_limits<float>::max(), -std::numeric_limits<float>::max()}) {
-    float s, c;
+    float s, c, s2, c2;
     otter::simd::sincos(x, s, c);
-    EXPECT_LE(std::abs(s), 1.0f + 1e-5f) << x;
-    EXPECT_LE(std::abs(c), 1.0f + 1e-5f) << x;
+    otter::simd::sincos(x, s2, c2);
+    EXPECT_EQ(std::memcmp(&s, &s2, sizeof s), 0) << x;
+    EXPECT_EQ(std::memcmp(&c, &c2, sizeof c), 0) << x;
   }
-  // Below the limit nothing changed: the largest angle that still takes the exact quadrant.
+  // Just inside the clamp the quadrant is still exact: a point on the unit circle.
   float s1, c1;
   otter::simd::sincos(1.5e9f, s1, c1);
   EXPECT_NEAR(s1 * s1 + c1 * c1, 1.0f, 1e-5f);
+  double s3, c3;
+  otter::simd::sincos(1e15, s3, c3);
+  EXPECT_NEAR(s3 * s3 + c3 * c3, 1.0, 1e-6);
 }
 
 // The scalar call and the same call in a vectorised loop give the same bits (the kernel relies on

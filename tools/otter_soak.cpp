@@ -1,6 +1,7 @@
 // otter_soak: an adversarial soak of the batched DockingEnv (scripts/soak.sh, ctest reliability.soak).
 //
 //   otter_soak [--steps 1e8] [--envs 1024] [--config FILE]... [--seed 1] [--threads 1] [--inject-every 4]
+//              [--snapshot-every 97]
 //
 // For every task config (default: the four configs/case*.toml) and both propeller models (instant,
 // lag) it steps one env of --envs vessels for an equal share of --steps env steps with hostile
@@ -9,8 +10,8 @@
 // state of about 1 % of the vessels mid-episode (DockingEnv::set_true_state) with one of: a NaN,
 // an infinity, +-1e30 or 1e16 in a random position, attitude or velocity component (each must end as diverged in that step), or
 // an extreme but finite state (30 m/s, 50 rad/s, 3 rad of roll, a heading of 1e4 rad, propellers
-// at 1e3 rad/s, subnormal components), which may or may not diverge. Every 997 steps a snapshot
-// is saved, loaded and saved again (the bytes must match).
+// at 1e3 rad/s, subnormal components), which may or may not diverge. Every --snapshot-every steps
+// a snapshot is saved, loaded and saved again (the bytes must match).
 //
 // Checked after every step (each failure is a violation, counted and the first few printed):
 // observations, rewards and every reward term finite; the final observation of every ended
@@ -114,7 +115,7 @@ VesselState hostile_state(VesselState v, std::uint64_t r, bool& fatal) {
 }
 
 void soak_one(Soak& s, const TaskConfig& cfg, const std::string& label, int n, std::int64_t steps, std::uint64_t seed,
-              int threads, int inject_every, int combo) {
+              int threads, int inject_every, int snapshot_every, int combo) {
   DockingEnv env(cfg, n, seed, threads);
   const int D = env.obs_dim();
   std::vector<float> act(2 * static_cast<std::size_t>(n));
@@ -181,7 +182,7 @@ void soak_one(Soak& s, const TaskConfig& cfg, const std::string& label, int n, s
     for (int i = 0; i < n; ++i) div_now += env.outcome()[i] == static_cast<std::uint8_t>(Outcome::diverged);
     if (div_reported != div_now) s.violation(label + ": finished() reports " + std::to_string(div_reported) +
                                              " diverged episodes, outcome() " + std::to_string(div_now));
-    if (k % 997 == 996) {
+    if (snapshot_every > 0 && k % snapshot_every == snapshot_every - 1) {
       const std::string a = env.save_state();
       env.load_state(a);
       if (env.save_state() != a) s.violation(label + ": a snapshot saved after loading itself differs");
@@ -207,7 +208,7 @@ void soak_one(Soak& s, const TaskConfig& cfg, const std::string& label, int n, s
 int main(int argc, char** argv) {
   CLI::App app{"Adversarial soak of the batched docking env: hostile actions and states, every config, lag on and off."};
   double steps_d = 1e8;
-  int envs = 1024, threads = 1, inject_every = 4;
+  int envs = 1024, threads = 1, inject_every = 4, snapshot_every = 97;
   std::uint64_t seed = 1;
   std::vector<std::string> configs;
   app.add_option("--steps", steps_d, "env steps in all (split evenly over configs x propeller models)")->check(CLI::Range(1.0, 1e15));
@@ -216,6 +217,8 @@ int main(int argc, char** argv) {
   app.add_option("--seed", seed, "seed of the envs and of the hostile inputs");
   app.add_option("--threads", threads, "env OpenMP threads (0 = all cores)")->check(CLI::NonNegativeNumber);
   app.add_option("--inject-every", inject_every, "steps between state injections (0 = none)")->check(CLI::NonNegativeNumber);
+  app.add_option("--snapshot-every", snapshot_every, "steps between snapshot round trips (0 = none)")
+      ->check(CLI::NonNegativeNumber);
   CLI11_PARSE(app, argc, argv);
   if (configs.empty()) {
     for (const char* c : {"case1", "case2", "case3_unknown", "case3_dvl"})
@@ -235,7 +238,7 @@ int main(int argc, char** argv) {
         const std::string label = path.substr(path.find_last_of('/') + 1) + " " + to_string(p);
         const Totals before = s.t;
         const auto c0 = std::chrono::steady_clock::now();
-        soak_one(s, cfg, label, envs, per_combo, seed, threads, inject_every, combo++);
+        soak_one(s, cfg, label, envs, per_combo, seed, threads, inject_every, snapshot_every, combo++);
         const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
         std::printf("%-26s %11lld env steps  %9lld diverged  %6lld injected  %4lld violations  %.2e steps/s\n",
                     label.c_str(), static_cast<long long>(s.t.env_steps - before.env_steps),
