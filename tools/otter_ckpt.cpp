@@ -60,7 +60,11 @@ int main(int argc, char** argv) {
   bool quiet = false;
   app.add_option("checkpoints", files, "checkpoint files (latest.pt, iter_N.pt)")->required();
   app.add_flag("--quiet", quiet, "print nothing for files that load");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;  // --help: 0; bad usage: 2 (as documented above)
+  }
 
   otter::rl::configure_threads(1);
   int bad = 0;
