@@ -51,8 +51,8 @@ inline void sincos(double x, double& s, double& c) {
   // k = nearest integer to x * 2/pi (exact for |x| < 2^50), via the 1.5*2^52 rounding trick.
   const double kf = (x * K::two_over_pi + K::round_magic) - K::round_magic;
   // The quadrant from kf limited to +-2^62 (NaN -> 0), so that the conversion is defined for any
-  // x: a NaN, infinite or huge angle (found by the UBSan soak) gives NaN or meaningless but finite
-  // values without undefined behaviour. Bit-identical for |x| < 7e18.
+  // x: a NaN or infinite angle gives NaN, a huge one meaningless values (not even within [-1, 1]),
+  // without undefined behaviour. Bit-identical for |x| < 7e18.
   const double kq = __builtin_isless(kf, 4.6116860184273879e18) ? kf : 0.0;
   const std::int64_t q = static_cast<std::int64_t>(__builtin_isgreater(kq, -4.6116860184273879e18) ? kq : 0.0);
   const double r = ((x - kf * K::pio2_1) - kf * K::pio2_2) - kf * K::pio2_3;
