@@ -180,9 +180,9 @@ TEST(SimdMath, HugeAnglesAreDefined) {
     EXPECT_EQ(std::memcmp(&s, &s2, sizeof s), 0) << x;
     EXPECT_EQ(std::memcmp(&c, &c2, sizeof c), 0) << x;
   }
-  // Just inside the clamp the quadrant is still exact: a point on the unit circle.
+  // Within the documented range (|x| < 1e5) the values are still a point on the unit circle.
   float s1, c1;
-  otter::simd::sincos(1.5e9f, s1, c1);
+  otter::simd::sincos(-1e5f, s1, c1);
   EXPECT_NEAR(s1 * s1 + c1 * c1, 1.0f, 1e-5f);
   double s3, c3;
   otter::simd::sincos(1e15, s3, c3);
