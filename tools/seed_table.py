@@ -129,6 +129,7 @@ def main(argv):
         return 1
     per_suite = {}
     budget = []
+    transcribed = set()
     for sd in seeds:
         seed = int(sd.rsplit("_", 1)[1])
         for f in sorted(glob.glob(os.path.join(sd, "eval", "*", "summary.json"))):
@@ -138,6 +139,14 @@ def main(argv):
             if name == "validation":
                 continue
             per_suite.setdefault(name, []).append((seed, s["outcomes"]["docked"], s["episodes"], s))
+        tj = os.path.join(sd, "transcribed.json")
+        if os.path.exists(tj):  # figures of a lost run, copied from where they were published
+            with open(tj) as fh:
+                t = json.load(fh)
+            if t.get("docked"):
+                transcribed.add(seed)
+            for name, (k, n) in t.get("docked", {}).items():
+                per_suite.setdefault(name, []).append((seed, int(k), int(n), None))
         b = final_budget(sd)
         if b is not None:
             budget.append((seed, b[0], b[1]))
@@ -149,23 +158,37 @@ def main(argv):
         rates = [k / n for _, k, n, _ in rows]
         worst = min(rows, key=lambda r: r[1] / r[2])
         lo, hi = wilson(worst[1], worst[2])
-        per_seed = ", ".join(f"{seed}: {k}/{n}" for seed, k, n, _ in rows)
+        rows.sort(key=lambda r: r[0])
+        per_seed = ", ".join(f"{seed}{'*' if seed in transcribed else ''}: {k}/{n}" for seed, k, n, _ in rows)
         label = "random, fresh draws (seed 1000+S)" if name == "random-fresh" else name
         print(f"| {policy} | {label} | {len(rows)} | {100 * sum(rates) / len(rates):.1f} % | "
               f"seed {worst[0]}: {worst[1]}/{worst[2]} ({100 * worst[1] / worst[2]:.1f} %) | "
               f"{100 * lo:.1f}-{100 * hi:.1f} % | {per_seed} |")
-    times = []
+    if transcribed:
+        print(f"\n* seeds {', '.join(map(str, sorted(transcribed)))}: figures of a run whose directory was lost, "
+              f"transcribed from where they were published (seed_S/transcribed.json says where)")
+    times, steps95 = [], []
     for sd in seeds:
         f = os.path.join(sd, "time_to_95.txt")
+        tj = os.path.join(sd, "transcribed.json")
         if os.path.exists(f):
             txt = open(f).read().strip()
-            times.append(float(txt.split(" s,")[0]) if txt[:1].isdigit() else math.inf)
+            reached = txt[:1].isdigit()
+            times.append(float(txt.split(" s,")[0]) if reached else math.inf)
+            steps95.append(float(txt.split(", ")[1].split()[0]) if reached else math.inf)
+        elif os.path.exists(tj):
+            with open(tj) as fh:
+                t = json.load(fh)
+            if "time_to_95_min" in t:
+                times.append(60 * float(t["time_to_95_min"]))
+                steps95.append(1e6 * float(t["time_to_95_env_steps_millions"]))
     if times:
-        t = sorted(times)
-        med = t[len(t) // 2] if len(t) % 2 else (t[len(t) // 2 - 1] + t[len(t) // 2]) / 2
+        med = lambda v: (sorted(v)[len(v) // 2] if len(v) % 2 else (sorted(v)[len(v) // 2 - 1] + sorted(v)[len(v) // 2]) / 2)
         show = lambda v: "not reached" if math.isinf(v) else f"{v / 60:.1f} min"
-        print(f"\n{policy}: time to >= 95 % held-out success (1000 random episodes, seed 2): median {show(med)} "
-              f"over {len(t)} seeds ({', '.join(show(v) for v in times)})")
+        show_m = lambda v: "not reached" if math.isinf(v) else f"{v / 1e6:.0f} M"
+        print(f"\n{policy}: time to >= 95 % held-out success (1000 random episodes, seed 2): median {show(med(times))} "
+              f"over {len(times)} seeds ({', '.join(show(v) for v in times)}); in env steps median {show_m(med(steps95))} "
+              f"({', '.join(show_m(v) for v in steps95)})")
     if budget:
         steps = sorted({b[1] for b in budget})
         walls = [b[2] / 60 for b in budget]

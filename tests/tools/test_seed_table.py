@@ -85,3 +85,20 @@ def test_rows_name_the_worst_seed_with_its_wilson_interval_and_leave_out_validat
     assert "| 3 | 99.3 % | seed 2: 982/1000 (98.2 %) | 97.2-98.9 % | 1: 998/1000, 2: 982/1000, 5: 1000/1000 |" in rows[0]
     assert "3 runs, 10 M env steps each, training wall time 10.0-15.0 min" in out
     assert "median 1.0 min over 3 seeds" in out
+
+
+def test_transcribed_figures_of_a_lost_run_are_marked_and_counted(tmp_path):
+    root = tmp_path / "case3_dvl"
+    fake_run(str(root), 1, 998)
+    lost = root / "seed_2"
+    lost.mkdir()
+    (lost / "transcribed.json").write_text(json.dumps({
+        "source": "README of an earlier commit",
+        "docked": {"random": [982, 1000]},
+        "time_to_95_min": 4.2, "time_to_95_env_steps_millions": 26}))
+    out = run(str(root)).stdout
+    row = next(l for l in out.splitlines() if l.startswith("| case3_dvl | random |"))
+    assert "| 2 | 99.0 % | seed 2: 982/1000 (98.2 %) |" in row and "1: 998/1000, 2*: 982/1000 |" in row
+    assert "* seeds 2: figures of a run whose directory was lost" in out
+    # seed 1: 60 s and 5.2 M env steps (its time_to_95.txt), seed 2: 4.2 min and 26 M (transcribed)
+    assert "median 2.6 min over 2 seeds (1.0 min, 4.2 min); in env steps median 16 M (5 M, 26 M)" in out
