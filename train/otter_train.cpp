@@ -163,9 +163,12 @@ int remove_stale_temp_files(const fs::path& dir) {
     const std::size_t at = name.rfind(".tmp.");
     if (name.empty() || name[0] != '.' || at == std::string::npos || !entry.is_regular_file(ec)) continue;
     const std::string pid = name.substr(at + 5);
-    if (pid.empty() || pid.find_first_not_of("0123456789") != std::string::npos || pid.size() > 9) continue;
-    const long p = std::stol(pid);
-    if (p != static_cast<long>(::getpid()) && ::kill(static_cast<pid_t>(p), 0) == 0) continue;  // a live writer
+    if (pid.empty() || pid.find_first_not_of("0123456789") != std::string::npos || pid.size() > 18) continue;
+    // A pid above INT_MAX names no process (pid_max is at most 2^22 on Linux): its writer is dead.
+    const long long p = std::stoll(pid);
+    if (p != static_cast<long long>(::getpid()) && p <= std::numeric_limits<int>::max() &&
+        ::kill(static_cast<pid_t>(p), 0) == 0)
+      continue;  // a live writer
     if (fs::remove(entry.path(), ec)) {
       std::fprintf(stderr, "otter_train: removed %s (left by a killed write)\n", entry.path().string().c_str());
       ++removed;
