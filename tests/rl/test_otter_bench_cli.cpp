@@ -96,9 +96,13 @@ TEST(OtterBenchCli, BaselineAddsTheMachineAndTheRatios) {
     ASSERT_TRUE(kv.count(k)) << k << " missing in\n" << r.out;
     EXPECT_GT(kv.at(k), 0) << k;
   }
-  EXPECT_NEAR(kv.at("env_ratio"), kv.at("env_steps_per_second") / kv.at("aos_env_steps_per_second"),
-              1e-4 * kv.at("env_ratio"));
-  EXPECT_NEAR(kv.at("train_ratio"), kv.at("train_steps_per_second") / kv.at("gemm_per_second"), 1e-4 * kv.at("train_ratio"));
+  // The ratios are of the unrounded figures; the speeds are printed to 1 (gemm: 0.1) per second, so
+  // the quotient of the printed ones differs by up to their relative rounding (a slow machine runs
+  // this tiny training at a few thousand steps/s: 2e-4), plus the ratio's own 6 digits.
+  const double sps = kv.at("train_steps_per_second"), gemm = kv.at("gemm_per_second");
+  const double env = kv.at("env_steps_per_second"), aos = kv.at("aos_env_steps_per_second");
+  EXPECT_NEAR(kv.at("env_ratio"), env / aos, kv.at("env_ratio") * (0.5 / env + 0.5 / aos + 1e-5));
+  EXPECT_NEAR(kv.at("train_ratio"), sps / gemm, kv.at("train_ratio") * (0.5 / sps + 0.05 / gemm + 1e-5));
   EXPECT_NE(r.err.find("AoS baseline windows"), std::string::npos) << r.err;
 }
 
