@@ -413,13 +413,9 @@ bool OffPolicyTrainer::load_state_dict(const TensorDict& d, const std::string& s
   wall_offset_ = wall_s_ = d.at("progress.wall_s").item<double>();
   start_ = std::chrono::steady_clock::now();
   buf_.load(d, source);
-  const std::string env_state = tensor_to_bytes(d.at("env.state"));
-  auto* snap = dynamic_cast<EnvSnapshot*>(&env_);
-  if (snap && !env_state.empty()) {
-    snap->load_state(env_state);
+  // The checkpoint's env snapshot, or fresh episodes drawn deterministically for this iteration.
+  if (restore_env(env_, d, rng::mix_seed(cfg_.train.seed, kEnvResetStream, static_cast<std::uint64_t>(iteration_))))
     return true;
-  }
-  env_.reset(rng::mix_seed(cfg_.train.seed, kEnvResetStream, static_cast<std::uint64_t>(iteration_)));
   obs_norm_.update(env_obs_);
   return false;
 }

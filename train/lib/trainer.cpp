@@ -236,14 +236,9 @@ bool Trainer::load_state_dict(const TensorDict& d, const std::string& source) {
   global_step_ = tensor_int(d.at("progress.global_step"));
   wall_offset_ = wall_s_ = d.at("progress.wall_s").item<double>();
   start_ = std::chrono::steady_clock::now();
-  const std::string env_state = tensor_to_bytes(d.at("env.state"));
-  auto* snap = dynamic_cast<EnvSnapshot*>(&env_);
-  if (snap && !env_state.empty()) {
-    snap->load_state(env_state);
+  // The checkpoint's env snapshot, or fresh episodes drawn deterministically for this iteration.
+  if (restore_env(env_, d, rng::mix_seed(cfg_.train.seed, kEnvResetStream, static_cast<std::uint64_t>(iteration_))))
     return true;
-  }
-  // No snapshot: start fresh episodes, deterministically for this iteration.
-  env_.reset(rng::mix_seed(cfg_.train.seed, kEnvResetStream, static_cast<std::uint64_t>(iteration_)));
   rew_scale_.reset_returns();
   obs_norm_.update(env_obs_);
   return false;
