@@ -6,7 +6,8 @@
 #   POLICY: case1 | case2 | case3_dvl | case3_unknown
 #
 # Per seed: otter_train with the recipe into $OUT/POLICY/seed_S (skipped when that run already
-# finished), then deterministic otter_eval of its final checkpoint on the policy's thesis suite,
+# finished; an interrupted run with a checkpoint is resumed bit for bit), then deterministic
+# otter_eval of its final checkpoint on the policy's thesis suite,
 # `random` (the suite's default seed 1), `current-grid` (case 3), and 1000 fresh random episodes
 # drawn with seed 1000 + S that no suite lists, and 10 000 validation episodes drawn with seed 7
 # (the shipping choice; no table reports them). The small results of each seed (evaluation
@@ -51,8 +52,16 @@ for s in "${seeds[@]}"; do
   dir="$out/$policy/seed_$s"
   if grep -q "reached train.total_steps" "$dir/train.log" 2>/dev/null; then
     echo "== $policy seed $s: already trained ($dir)"
+  elif [[ -f "$dir/checkpoints/latest.pt" ]]; then
+    # An interrupted run (stopped by a signal, a kill or a reboot): resume continues it bit for
+    # bit (tests/rl/test_determinism.cpp), with the run's own config and the same worker count.
+    echo "== $policy seed $s: resuming the interrupted run in $dir"
+    [[ -f "$dir/train.log" && ! -f "$dir.log" ]] && mv "$dir/train.log" "$dir.log"
+    "$build/otter_train" --resume "$dir" --threads "$threads" 2>>"$dir.log"
+    mv "$dir.log" "$dir/train.log"
+    tail -1 "$dir/train.log"
   else
-    [[ -d "$dir" ]] && rm -rf "$dir"  # an unfinished run: start it again from scratch
+    [[ -d "$dir" ]] && rm -rf "$dir"  # started but no checkpoint yet: start again from scratch
     mkdir -p "$(dirname "$dir")"
     echo "== $policy seed $s: otter_train ${recipe[*]} --seed $s --threads $threads"
     # checkpoint_every=2 only keeps more checkpoints for the learning curve (same training bits).
@@ -60,6 +69,11 @@ for s in "${seeds[@]}"; do
       --set train.checkpoint_every=2 2>"$dir.log"
     mv "$dir.log" "$dir/train.log"
     tail -1 "$dir/train.log"
+  fi
+  if ! grep -q "reached train.total_steps" "$dir/train.log"; then
+    # otter_train stopped by SIGINT/SIGTERM exits 0 with a checkpoint: not a finished run.
+    echo "reproduce.sh: $policy seed $s stopped before its budget; run the same command again to resume it" >&2
+    exit 1
   fi
   ck="$dir/checkpoints/latest.pt"
   for suite in "${suites[@]}" random-fresh validation; do
