@@ -6,6 +6,7 @@ option(OTTER_NATIVE "Compile for the host's SIMD (-march=native)" ON)
 option(OTTER_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(OTTER_BUILD_BENCH "Build the Google Benchmark suite" ON)
 option(OTTER_WITH_TORCH "Build the LibTorch learner, otter_train and otter_eval" ON)
+option(OTTER_DIST "Distributed training over LibTorch's c10d Gloo (needs libgloo-dev)" ON)
 option(OTTER_PYTHON "Build the otter_dock Python module (pybind11; needs OTTER_WITH_TORCH)" ON)
 option(OTTER_VEC_REPORT "Print GCC's vectorisation report for the dynamics kernel" OFF)
 option(OTTER_FUZZ "Build the libFuzzer targets instead of the tools (clang; scripts/fuzz.sh)" OFF)
@@ -161,6 +162,24 @@ if(OTTER_WITH_TORCH)
   add_library(otter_rl STATIC ${OTTER_RL_SOURCES})
   target_include_directories(otter_rl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/train/include)
   target_link_libraries(otter_rl PUBLIC otter_core otter_policy ${TORCH_LIBRARIES} PRIVATE otter_options)
+  # Distributed training (train/lib/dist.cpp): LibTorch's c10d TCPStore and ProcessGroupGloo are
+  # in libtorch_cpu; their headers need Gloo's (Debian: libgloo-dev). Without them the rest builds
+  # and otter_train refuses WORLD_SIZE > 1.
+  if(OTTER_DIST)
+    include(CheckIncludeFileCXX)
+    check_include_file_cxx(gloo/algorithm.h OTTER_HAVE_GLOO_HEADERS)
+    if(OTTER_HAVE_GLOO_HEADERS)
+      set_source_files_properties(${CMAKE_CURRENT_SOURCE_DIR}/train/lib/dist.cpp PROPERTIES
+        COMPILE_DEFINITIONS "OTTER_HAVE_GLOO;USE_C10D_GLOO")
+      target_compile_definitions(otter_rl PUBLIC OTTER_HAVE_GLOO)
+      message(STATUS "otter-dock: distributed training over c10d Gloo: ON")
+    else()
+      message(WARNING "otter-dock: Gloo headers (gloo/algorithm.h) not found: distributed training is OFF "
+                      "(otter_train runs single-process only). Install them with: apt-get install -y libgloo-dev")
+    endif()
+  else()
+    message(STATUS "otter-dock: distributed training OFF (OTTER_DIST=OFF)")
+  endif()
   set_target_properties(otter_rl PROPERTIES POSITION_INDEPENDENT_CODE ON)  # linked into the Python module
 
   # tools/otter_ckpt: checks that checkpoints load for --resume, prints digests (kill_test.sh).

@@ -8,6 +8,7 @@ PACKAGES=(
   libeigen3-dev libcli11-dev libtomlplusplus-dev nlohmann-json3-dev
   libgtest-dev libbenchmark-dev
   libtorch-dev libopenblas0-openmp   # LibTorch with an optimised BLAS (reference BLAS is ~10x slower)
+  libgloo-dev                         # distributed training (otter_train as a rank, c10d Gloo headers)
   python3 python3-matplotlib          # plots written by otter_eval (optional at run time)
   python3-dev pybind11-dev python3-numpy python3-pytest   # the otter_dock Python module and its tests
   python3-torch                       # examples/python/ppo_torch.py (PyTorch, same 1.13 as libtorch-dev)

@@ -276,7 +276,7 @@ void DockingEnv::begin_episode(int i) {
     in = fixed_init_[i];
   } else {
     // §2 initial state, §3 current: from env i's init stream for this episode.
-    in = task::draw_init(tc_, rng::Stream::make(seed_, static_cast<std::uint64_t>(i), episode_[i], rng::kInit));
+    in = task::draw_init(tc_, rng::Stream::make(seed_, env_offset_ + static_cast<std::uint64_t>(i), episode_[i], rng::kInit));
   }
   // Start at the hydrostatic equilibrium in heave, roll and pitch (§1), moving at u0.
   VesselState v;
@@ -303,7 +303,7 @@ void DockingEnv::begin_episode(int i) {
   a_prev_[0][i] = a_prev_[1][i] = static_cast<float>(a0);
   Vc_[i] = static_cast<float>(in.V_c);
   beta_[i] = static_cast<float>(in.beta_c);
-  noise_key_[i] = rng::Stream::make(seed_, static_cast<std::uint64_t>(i), episode_[i], rng::kSensor).key;
+  noise_key_[i] = rng::Stream::make(seed_, env_offset_ + static_cast<std::uint64_t>(i), episode_[i], rng::kSensor).key;
   // e_d as the task pass computes it, from the state as stored (float).
   e_d_prev_[i] = task::errors_f(tf_, state_.eta[0][i], state_.eta[1][i], state_.eta[5][i]).e_d;
 }

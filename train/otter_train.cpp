@@ -9,7 +9,15 @@
 // see otter_rl::metrics_csv_header) and checkpoints/: latest.pt (every train.checkpoint_every
 // iterations, at the end and on SIGINT/SIGTERM) and iter_<N>.pt (every 10th of those, and the last).
 // Exit status: 0 finished or interrupted (checkpoint written), 1 bad usage/config, 2 non-finite
-// training (the last good checkpoint is kept), 3 other errors.
+// training (the last good checkpoint is kept), 3 other errors, 4 a distributed job failed (a rank
+// died, hung or diverged; the last checkpoint is kept).
+//
+// DISTRIBUTED (PPO only; docs/training.md, "Across processes and machines"): with WORLD_SIZE > 1
+// (torchrun's variables MASTER_ADDR, MASTER_PORT, WORLD_SIZE, RANK, LOCAL_RANK, or the flags of
+// the same names) this process is one rank of a data-parallel job over c10d Gloo: every rank
+// steps its own --envs envs (envs rank*N .. (rank+1)*N-1 of one big env) and the job follows one
+// process with WORLD_SIZE*N envs to within float rounding. Rank 0 writes the run directory;
+// --resume is read by rank 0 and sent to the others. scripts/train_dist.sh starts local ranks.
 //
 // THREADS (--threads K, default all cores), measured with bench_ppo at 4096 envs x 64 steps,
 // 64x64 tanh nets, on the 2-vCPU dev VM while it was otherwise idle:
@@ -47,6 +55,7 @@
 #include "otter/config.hpp"
 #include "otter/docking_env.hpp"
 #include "otter_rl/checkpoint.hpp"
+#include "otter_rl/dist.hpp"
 #include "otter_rl/eval_policy.hpp"
 #include "otter_rl/offpolicy.hpp"
 #include "otter_rl/threads.hpp"
@@ -185,6 +194,10 @@ struct Options {
   std::int64_t seed = -1;
   int threads = -1;
   std::string run_dir, resume, algo;
+  // Distributed (flags override torchrun's environment variables).
+  std::string master_addr, ifname;
+  int master_port = -1, world_size = -1, rank = -1, local_rank = -1;
+  double dist_timeout = -1;
 };
 
 // A checkpoint's bytes: latest.pt holds everything to resume (an off-policy learner's replay
@@ -196,37 +209,54 @@ int steps_per_iteration(const OffPolicyTrainer& tr) { return off_policy_config(t
 
 // The training loop, the same for every learner: iterate, log, checkpoint, stop on the budget or
 // a signal. Returns the exit status.
+// comm: null for a single process; else this rank's job (PPO only). Rank 0 writes every file;
+// resume_dict: the checkpoint as rank 0 read and sent it (distributed resume).
 template <class Learner>
-int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const std::string& resume_from, int threads) {
+int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const std::string& resume_from, int threads,
+               Comm* comm = nullptr, const TensorDict* resume_dict = nullptr) {
   constexpr bool off_policy = std::is_same_v<Learner, OffPolicyTrainer>;
-  fs::create_directories(run_dir / "checkpoints");
-  remove_stale_temp_files(run_dir);
-  remove_stale_temp_files(run_dir / "checkpoints");
+  const int rank = comm ? comm->rank() : 0, world = comm ? comm->size() : 1;
+  const bool writer = rank == 0;
+  if (writer) {
+    fs::create_directories(run_dir / "checkpoints");
+    remove_stale_temp_files(run_dir);
+    remove_stale_temp_files(run_dir / "checkpoints");
+  }
   const fs::path latest = run_dir / "checkpoints" / "latest.pt", metrics = run_dir / "metrics.csv";
   if (!resume_from.empty()) {
-    const bool exact = tr.load_checkpoint(resume_from);
-    std::fprintf(stderr, "resumed %s at iteration %ld (%s steps)%s\n", resume_from.c_str(), static_cast<long>(tr.iteration()),
-                 human(static_cast<double>(tr.global_step())).c_str(),
-                 exact ? "" : "; the env has no state snapshot, so its episodes restart (not bit-identical to an uninterrupted run)");
-    rewrite_metrics(metrics, tr.iteration());
-  } else {
+    const bool exact = resume_dict ? tr.load_state_dict(*resume_dict, resume_from) : tr.load_checkpoint(resume_from);
+    if (writer)
+      std::fprintf(stderr, "resumed %s at iteration %ld (%s steps)%s\n", resume_from.c_str(), static_cast<long>(tr.iteration()),
+                   human(static_cast<double>(tr.global_step())).c_str(),
+                   exact ? "" : "; the env has no state snapshot, so its episodes restart (not bit-identical to an uninterrupted run)");
+    if (writer) rewrite_metrics(metrics, tr.iteration());
+  } else if (writer) {
     write_file_atomic(metrics.string(), metrics_csv_header() + "\n");
   }
-  write_file_atomic((run_dir / "config.toml").string(), to_toml(cfg));
-  std::fprintf(stderr, "otter_train: %s, task %s, %d envs x %d steps per iteration, %s, seed %lu, %s\n  run dir %s\n",
-               cfg.train.algo.c_str(), cfg.task.name.c_str(), cfg.train.envs, steps_per_iteration(tr),
+  if (writer) write_file_atomic((run_dir / "config.toml").string(), to_toml(cfg));
+  const std::string envs_text = world > 1 ? std::to_string(world) + " ranks x " + std::to_string(cfg.train.envs) + " envs (" +
+                                                std::to_string(static_cast<long long>(world) * cfg.train.envs) + " in all)"
+                                          : std::to_string(cfg.train.envs) + " envs";
+  if (!writer)
+    std::fprintf(stderr, "otter_train: rank %d of %d, envs %lld .. %lld of the job, learner workers %d; rank 0 writes %s\n", rank,
+                 world, static_cast<long long>(rank) * cfg.train.envs, static_cast<long long>(rank + 1) * cfg.train.envs - 1,
+                 threads, run_dir.string().c_str());
+  else
+  std::fprintf(stderr, "otter_train: %s, task %s, %s x %d steps per iteration, %s, seed %lu, %s\n  run dir %s\n",
+               cfg.train.algo.c_str(), cfg.task.name.c_str(), envs_text.c_str(), steps_per_iteration(tr),
                budget_text(cfg.train, off_policy).c_str(), static_cast<unsigned long>(cfg.train.seed),
                ("learner workers " + std::to_string(threads) + ", env threads " + std::to_string(kTrainingEnvThreads) + ", " + thread_info()).c_str(),
                run_dir.string().c_str());
-  if (const double stream = best_shaping_stream(cfg); !(cfg.task.reward.dock_bonus > stream))
+  if (const double stream = best_shaping_stream(cfg); writer && !(cfg.task.reward.dock_bonus > stream))
     std::fprintf(stderr,
                  "otter_train: note: reward.dock_bonus = %g is below the best shaping stream r_max gamma / (1 - gamma) = %.0f:"
                  " the agent can be paid more for staying near the dock than for docking (docs/training.md)\n",
                  cfg.task.reward.dock_bonus, stream);
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
-  const bool tty = ::isatty(STDERR_FILENO);
-  std::ofstream csv(metrics, std::ios::app);
+  const bool tty = writer && ::isatty(STDERR_FILENO);
+  std::ofstream csv;
+  if (writer) csv.open(metrics, std::ios::app);
   const auto t_start = std::chrono::steady_clock::now();
   const std::int64_t step0 = tr.global_step();
   const int every = std::max(1, cfg.train.checkpoint_every);
@@ -235,7 +265,11 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
   // checkpoint, and the resumed run writes iter_N.pt again (the other order lost iter_N.pt for
   // good: latest.pt was already past it). scripts/kill_test.sh checks both.
   auto save = [&](bool permanent) {
-    const std::string bytes = checkpoint_bytes(tr, true);
+    const std::string bytes = checkpoint_bytes(tr, true);  // distributed: collective
+    if (!writer) {
+      last_saved = tr.iteration();
+      return;
+    }
     if (permanent) {
       char name[32];
       std::snprintf(name, sizeof name, "iter_%06ld.pt", static_cast<long>(tr.iteration()));
@@ -245,14 +279,19 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
     last_saved = tr.iteration();
   };
   std::string stop_reason;
+  bool interrupted = false;
+  try {
   while (true) {
     if (tr.finished()) {
       const bool by_steps = cfg.train.total_steps > 0 && tr.global_step() >= cfg.train.total_steps;
       stop_reason = by_steps ? "reached train.total_steps" : "reached train.minutes";
       break;
     }
-    if (g_signal) {
-      stop_reason = g_signal == SIGINT ? "interrupted by SIGINT" : "interrupted by SIGTERM";
+    // Distributed: a signal on any rank stops every rank after the same iteration.
+    interrupted = comm ? any_rank(*comm, g_signal != 0, "stop check") : g_signal != 0;
+    if (interrupted) {
+      stop_reason = g_signal == SIGINT ? "interrupted by SIGINT" : g_signal == SIGTERM ? "interrupted by SIGTERM"
+                                                                                        : "interrupted (a signal on another rank)";
       break;
     }
     IterationMetrics m;
@@ -260,9 +299,14 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
       m = tr.iterate();
     } catch (const NonFiniteError& e) {
       if (tty) std::fputs("\n", stderr);
-      std::fprintf(stderr, "otter_train: stopping, %s\n  last good checkpoint: %s (iteration %ld)\n", e.what(),
-                   latest.string().c_str(), static_cast<long>(last_saved));
+      std::fprintf(stderr, "otter_train: %sstopping, %s\n  last good checkpoint: %s (iteration %ld)\n",
+                   world > 1 ? ("rank " + std::to_string(rank) + ": ").c_str() : "", e.what(), latest.string().c_str(),
+                   static_cast<long>(last_saved));
       return 2;
+    }
+    if (!writer) {
+      if (tr.iteration() % every == 0) save(tr.iteration() % (10 * every) == 0);
+      continue;
     }
     csv << metrics_csv_row(m) << '\n' << std::flush;
     const double run_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
@@ -287,10 +331,17 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
     }
   }
   if (tty) std::fputs("\r\033[K", stderr);
-  if (last_saved != tr.iteration() || tr.iteration() == 0 || g_signal) save(true);
+  if (last_saved != tr.iteration() || tr.iteration() == 0 || interrupted || (!comm && g_signal)) save(true);
+  } catch (const DistError& e) {
+    if (tty) std::fputs("\n", stderr);
+    std::fprintf(stderr, "otter_train: distributed job failed: %s\n  last checkpoint: %s (iteration %ld); restart the job with "
+                 "--resume %s\n", e.what(), latest.string().c_str(), static_cast<long>(last_saved), run_dir.string().c_str());
+    return 4;
+  }
+  if (!writer) return 0;
   std::fprintf(stderr, "otter_train: %s at iteration %ld (%s steps); checkpoint %s\n", stop_reason.c_str(),
                static_cast<long>(tr.iteration()), human(static_cast<double>(tr.global_step())).c_str(), latest.string().c_str());
-  if (g_signal) std::fprintf(stderr, "  continue with: otter_train --resume %s\n", run_dir.string().c_str());
+  if (interrupted || (!comm && g_signal)) std::fprintf(stderr, "  continue with: otter_train --resume %s\n", run_dir.string().c_str());
   return 0;
 }
 
@@ -312,7 +363,45 @@ int main(int argc, char** argv) {
   app.add_option("--algo", o.algo, "learner: ppo, ddpg or td3 (train.algo; default ppo)");
   app.add_option("--run-dir", o.run_dir, "run directory (default runs/<timestamp>)");
   app.add_option("--resume", o.resume, "continue the run in this directory from checkpoints/latest.pt");
+  auto* dist = app.add_option_group("distributed", "one rank of a data-parallel job (PPO; the flags override torchrun's variables)");
+  dist->add_option("--master-addr", o.master_addr, "address of rank 0's rendezvous store (MASTER_ADDR; default 127.0.0.1)");
+  dist->add_option("--master-port", o.master_port, "its port (MASTER_PORT; default 29500)")->check(CLI::Range(1, 65535));
+  dist->add_option("--world-size", o.world_size, "number of ranks (WORLD_SIZE; default 1: a single process)")->check(CLI::PositiveNumber);
+  dist->add_option("--rank", o.rank, "this process's rank, 0 .. world size - 1 (RANK)")->check(CLI::NonNegativeNumber);
+  dist->add_option("--local-rank", o.local_rank, "its rank on this host (LOCAL_RANK; informational)")->check(CLI::NonNegativeNumber);
+  dist->add_option("--dist-timeout", o.dist_timeout,
+                   "seconds a rendezvous or collective may wait for the other ranks before the job stops with an error "
+                   "naming the rank (OTTER_DIST_TIMEOUT; default 60)")
+      ->check(CLI::PositiveNumber);
+  dist->add_option("--dist-ifname", o.ifname, "network interface for Gloo (GLOO_SOCKET_IFNAME; default: by host name)");
   CLI11_PARSE(app, argc, argv);
+
+  DistConfig dcfg;
+  try {
+    dcfg = dist_config_from_env();
+    if (!o.master_addr.empty()) dcfg.master_addr = o.master_addr;
+    if (o.master_port > 0) dcfg.master_port = o.master_port;
+    if (o.world_size > 0) dcfg.world_size = o.world_size;
+    if (o.rank >= 0) dcfg.rank = o.rank;
+    if (o.local_rank >= 0) dcfg.local_rank = o.local_rank;
+    if (o.dist_timeout > 0) dcfg.timeout_s = o.dist_timeout;
+    if (!o.ifname.empty()) dcfg.ifname = o.ifname;
+    validate(dcfg);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "otter_train: %s\n", e.what());
+    return 1;
+  }
+  std::unique_ptr<Comm> comm;
+  if (dcfg.enabled()) {
+    try {
+      comm = make_comm(dcfg);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "otter_train: %s\n", e.what());
+      return 4;
+    }
+  }
+  const int rank = dcfg.enabled() ? dcfg.rank : 0;
+  TensorDict resume_dict;  // distributed resume: the checkpoint rank 0 read
 
   RunConfig cfg;
   fs::path run_dir;
@@ -323,7 +412,27 @@ int main(int argc, char** argv) {
         throw ConfigError("--resume continues a run with its own config: --config, --set, --seed, --algo and --run-dir are not allowed");
       run_dir = o.resume;
       resume_from = (run_dir / "checkpoints" / "latest.pt").string();
-      cfg = parse_run_config(checkpoint_config_toml(resume_from), resume_from);
+      if (comm) {
+        // Rank 0 reads the checkpoint (the others need no shared file system) and sends it.
+        std::string bytes, err;
+        if (rank == 0) {
+          try {
+            std::ifstream in(resume_from, std::ios::binary);
+            if (!in) throw CheckpointError("cannot open checkpoint '" + resume_from + "'");
+            bytes.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+            decode_tensors(bytes, resume_from);  // a bad file is rank 0's error, not the others'
+          } catch (const std::exception& e) {
+            err = e.what();
+            bytes.clear();
+          }
+        }
+        bytes = broadcast_bytes(*comm, bytes, 0, "resume checkpoint");
+        if (bytes.empty()) throw ConfigError(rank == 0 ? err : "rank 0 could not read " + resume_from + " (see its log)");
+        resume_dict = decode_tensors(bytes, resume_from);
+        cfg = parse_run_config(tensor_to_bytes(resume_dict.at("meta.config_toml")), resume_from);
+      } else {
+        cfg = parse_run_config(checkpoint_config_toml(resume_from), resume_from);
+      }
       if (o.envs > 0 && o.envs != cfg.train.envs)
         throw ConfigError("--envs " + std::to_string(o.envs) + " differs from the run's train.envs = " + std::to_string(cfg.train.envs));
     } else {
@@ -333,7 +442,8 @@ int main(int argc, char** argv) {
       if (o.envs > 0) cfg.train.envs = o.envs;
       if (o.seed >= 0) cfg.train.seed = static_cast<std::uint64_t>(o.seed);
       run_dir = o.run_dir.empty() ? fs::path("runs") / timestamp() : fs::path(o.run_dir);
-      if (fs::exists(run_dir / "checkpoints" / "latest.pt"))
+      if (comm) run_dir = broadcast_bytes(*comm, run_dir.string(), 0, "run directory");  // rank 0's timestamp
+      if (rank == 0 && fs::exists(run_dir / "checkpoints" / "latest.pt"))
         throw ConfigError("run directory " + run_dir.string() + " already holds a run; use --resume " + run_dir.string() +
                           " or another --run-dir");
     }
@@ -344,9 +454,32 @@ int main(int argc, char** argv) {
     if (o.minutes > 0 && o.total_steps <= 0) cfg.train.total_steps = 0;
     if (o.threads >= 0) cfg.train.threads = o.threads;
     validate(cfg);
-  } catch (const std::exception& e) {
+    if (comm && cfg.train.algo != "ppo")
+      throw ConfigError("distributed training (WORLD_SIZE > 1) is PPO only; train.algo = " + cfg.train.algo);
+  } catch (const DistError& e) {
     std::fprintf(stderr, "otter_train: %s\n", e.what());
+    return 4;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "otter_train: %s%s\n", comm ? ("rank " + std::to_string(rank) + ": ").c_str() : "", e.what());
+    // The others learn it in the start check below (or time out if this rank could not get there).
+    if (comm) {
+      try {
+        any_rank(*comm, true, "start check");
+      } catch (const std::exception&) {
+      }
+    }
     return 1;
+  }
+  if (comm) {
+    try {
+      if (any_rank(*comm, false, "start check")) {
+        std::fprintf(stderr, "otter_train: rank %d: another rank refused its config or run directory (see its log)\n", rank);
+        return 1;
+      }
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "otter_train: %s\n", e.what());
+      return 4;
+    }
   }
 
   try {
@@ -354,6 +487,12 @@ int main(int argc, char** argv) {
     // The env steps on 1 OpenMP thread (kTrainingEnvThreads; see THREADS above).
     DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, kTrainingEnvThreads);
     if (cfg.train.algo == "ppo") {
+      if (comm) {
+        // This rank's envs are envs rank*N .. (rank+1)*N-1 of one big env.
+        env.set_env_index_offset(static_cast<std::uint64_t>(rank) * static_cast<std::uint64_t>(cfg.train.envs));
+        Trainer tr(cfg, env, comm.get());
+        return train_loop(tr, cfg, run_dir, resume_from, threads, comm.get(), resume_from.empty() ? nullptr : &resume_dict);
+      }
       Trainer tr(cfg, env);
       return train_loop(tr, cfg, run_dir, resume_from, threads);
     }
@@ -365,8 +504,11 @@ int main(int argc, char** argv) {
       return 1;
     }
     return train_loop(*tr, cfg, run_dir, resume_from, threads);
+  } catch (const DistError& e) {
+    std::fprintf(stderr, "\notter_train: distributed job failed: %s\n", e.what());
+    return 4;
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "\notter_train: %s\n", e.what());
+    std::fprintf(stderr, "\notter_train: %s%s\n", comm ? ("rank " + std::to_string(rank) + ": ").c_str() : "", e.what());
     return 3;
   }
 }

@@ -103,6 +103,12 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   const OtterModel& model() const { return model_; }
   int threads() const { return threads_; }
   void set_threads(int threads);
+  // Data-parallel training: env i draws the streams of env `offset + i` of one big env (its
+  // initial states and sensor noise are keyed by that index), so that rank r of a job with N envs
+  // per rank steps envs r*N .. (r+1)*N-1 of the single-process run. Applies from the next reset()
+  // (and is not part of save_state(): set it before load_state()). Default 0.
+  void set_env_index_offset(std::uint64_t offset) { env_offset_ = offset; }
+  std::uint64_t env_index_offset() const { return env_offset_; }
 
   // EnvSnapshot: the complete dynamic state (true states, episode bookkeeping, RNG keys, output
   // buffers), so that training resumes bit-exactly. load_state checks size, config and layout.
@@ -144,6 +150,7 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   Equilibrium eq_{};
   int n_ = 0, padded_ = 0, obs_dim_ = 0, threads_ = 1;
   std::uint64_t seed_ = 0;
+  std::uint64_t env_offset_ = 0;             // set_env_index_offset()
   bool noise_ = true;
   float sigma_[8] = {};                      // x, y, psi, u, v, r, V_c, beta_c (SI, radians)
 

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <sstream>
 
+#include "otter_rl/dist.hpp"
+
 namespace otter::rl {
 namespace {
 
@@ -39,7 +41,32 @@ void PPOUpdater::for_each_worker(const std::function<void(int, ActorCritic&)>& f
   pool_->run([&](int w) { f(w, w == 0 ? model_ : replicas_[static_cast<std::size_t>(w - 1)]); });
 }
 
-UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generator& gen) {
+std::int64_t PPOUpdater::grad_allreduce_bytes() const {
+  std::int64_t n = 4;  // the minibatch's kl, clip-fraction, pg and value-loss sums
+  for (const auto& p : params_) n += p.numel();
+  return n * static_cast<std::int64_t>(sizeof(float));
+}
+
+namespace {
+
+// Global (whole-job) explained variance: moments summed over ranks in float64.
+double explained_variance_dp(const torch::Tensor& y_pred, const torch::Tensor& y, Comm& comm) {
+  auto yd = y.to(torch::kFloat64).reshape({-1});
+  auto ed = yd - y_pred.to(torch::kFloat64).reshape({-1});
+  auto s = torch::stack({torch::tensor(static_cast<double>(yd.numel()), torch::kFloat64), yd.sum(), yd.square().sum(),
+                         ed.sum(), ed.square().sum()});
+  comm.allreduce_sum(s, "explained variance");
+  const double* a = s.data_ptr<double>();
+  const double n = a[0];
+  const double vy = a[2] / n - (a[1] / n) * (a[1] / n);
+  if (!(vy > 0.0)) return std::nan("");
+  const double ve = a[4] / n - (a[3] / n) * (a[3] / n);
+  return 1.0 - ve / vy;
+}
+
+}  // namespace
+
+UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generator& gen, const DataParallel* dp) {
   for (auto& g : opt_.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
   const std::int64_t T = buf.T, N = buf.N, B = T * N;
   const int M = std::max(1, cfg_.minibatches);
@@ -53,26 +80,63 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
   auto old_v = buf.values.narrow(0, 0, T).reshape({B});
   const double clip = cfg_.clip_coef;
 
+  // Data-parallel: the permutation runs over the samples of all ranks (sample b = t * Ntot + env).
+  const std::int64_t Ntot = dp ? dp->num_envs_total : N, Bperm = T * Ntot;
+  if (dp && (dp->comm == nullptr || dp->env_offset < 0 || dp->env_offset + N > Ntot))
+    throw std::invalid_argument("PPO: bad data-parallel layout");
+
   UpdateStats s;
   s.lr = lr;
-  s.explained_variance = explained_variance(old_v, ret);
+  s.explained_variance = dp ? explained_variance_dp(old_v, ret, *dp->comm) : explained_variance(old_v, ret);
   double kl_sum = 0, cf_sum = 0, pg_sum = 0, v_sum = 0, ent_sum = 0, gn_sum = 0;
   for (int epoch = 0; epoch < cfg_.epochs && !s.early_stopped; ++epoch) {
-    auto perm = torch::randperm(B, gen, torch::TensorOptions().dtype(torch::kInt64));
+    auto perm = torch::randperm(Bperm, gen, torch::TensorOptions().dtype(torch::kInt64));
+    // Data-parallel: this rank's samples of each minibatch (in permutation order, as local
+    // sample indices) and the moments of every whole minibatch's advantages (one allreduce).
+    std::vector<torch::Tensor> local_idx;
+    torch::Tensor adv_mom;  // (M, 2) float64: mean, std (unbiased) of minibatch k
+    if (dp) {
+      auto sums = torch::zeros({M, 2}, torch::kFloat64);
+      for (int k = 0; k < M; ++k) {
+        const std::int64_t lo = Bperm * k / M, hi = Bperm * (k + 1) / M;
+        auto g = perm.narrow(0, lo, hi - lo);
+        auto e = g.remainder(Ntot) - dp->env_offset;
+        auto keep = (e >= 0).logical_and(e < N);
+        auto li = (g.div(Ntot, "floor") * N + e).masked_select(keep);
+        local_idx.push_back(li);
+        auto a = adv.index_select(0, li).to(torch::kFloat64);
+        sums[k][0] = a.sum();
+        sums[k][1] = a.square().sum();
+      }
+      dp->comm->allreduce_sum(sums, "advantage moments");
+      adv_mom = torch::empty({M, 2}, torch::kFloat64);
+      for (int k = 0; k < M; ++k) {
+        const double n = static_cast<double>(Bperm * (k + 1) / M - Bperm * k / M);
+        const double mean = sums[k][0].item<double>() / n;
+        const double var = std::max(0.0, (sums[k][1].item<double>() - n * mean * mean) / std::max(1.0, n - 1));
+        adv_mom[k][0] = mean;
+        adv_mom[k][1] = std::sqrt(var);
+      }
+    }
     for (int k = 0; k < M; ++k) {
-      const std::int64_t lo = B * k / M, hi = B * (k + 1) / M;
-      auto idx = perm.narrow(0, lo, hi - lo);
+      const std::int64_t lo = Bperm * k / M, hi = Bperm * (k + 1) / M;
+      auto idx = dp ? local_idx[static_cast<std::size_t>(k)] : perm.narrow(0, lo, hi - lo);
       // Advantage normalisation with the statistics of the whole minibatch (detail 1.7).
       auto mb_adv = adv.index_select(0, idx);
-      mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8);
+      if (dp)
+        mb_adv = (mb_adv - static_cast<float>(adv_mom[k][0].item<double>())) /
+                 (static_cast<float>(adv_mom[k][1].item<double>()) + 1e-8);
+      else
+        mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8);
 
       // The minibatch loss is a mean over its n samples. It is evaluated and back-propagated in
       // chunks of at most kChunkRows (gradients accumulate), which keeps activations in cache;
-      // chunk j goes to worker j * W / chunks.
-      const std::int64_t n = hi - lo;
+      // chunk j goes to worker j * W / chunks. Data-parallel: n is the whole minibatch, this
+      // rank evaluates its nl samples of it.
+      const std::int64_t n = hi - lo, nl = idx.size(0);
       const double inv_n = 1.0 / static_cast<double>(n);
       const int W = pool_->size();
-      const std::int64_t chunks = std::max<std::int64_t>(std::min<std::int64_t>(W, n), (n + kChunkRows - 1) / kChunkRows);
+      const std::int64_t chunks = std::max<std::int64_t>(std::min<std::int64_t>(W, nl), (nl + kChunkRows - 1) / kChunkRows);
       opt_.zero_grad();
       for (auto& r : replicas_) r->zero_grad();
       std::vector<std::array<double, 4>> part(static_cast<std::size_t>(W), {0, 0, 0, 0});  // kl, cf, pg, vl sums
@@ -80,7 +144,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
         ActorCritic& m = w == 0 ? model_ : replicas_[static_cast<std::size_t>(w - 1)];
         auto& acc = part[static_cast<std::size_t>(w)];
         for (std::int64_t j = (chunks * w + W - 1) / W; j < (chunks * (w + 1) + W - 1) / W; ++j) {
-          const std::int64_t c = n * j / chunks, len = n * (j + 1) / chunks - c;
+          const std::int64_t c = nl * j / chunks, len = nl * (j + 1) / chunks - c;
           auto idx_c = idx.narrow(0, c, len);  // each worker gathers its own rows
           auto o = obs.index_select(0, idx_c);
           auto adv_c = mb_adv.narrow(0, c, len);
@@ -119,6 +183,25 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
       }
       double kl = 0, cf = 0, pg = 0, vl = 0;
       for (const auto& a : part) kl += a[0], cf += a[1], pg += a[2], vl += a[3];
+      if (dp) {
+        // One allreduce: every gradient and the four sums, flattened into one float32 buffer.
+        std::vector<torch::Tensor> flat;
+        for (auto& p : params_) {
+          if (!p.grad().defined()) p.mutable_grad() = torch::zeros_like(p);
+          flat.push_back(p.grad().reshape({-1}));
+        }
+        flat.push_back(torch::tensor({static_cast<float>(kl), static_cast<float>(cf), static_cast<float>(pg),
+                                      static_cast<float>(vl)}, torch::kFloat32));
+        auto fb = torch::cat(flat);
+        dp->comm->allreduce_sum(fb, "gradient");
+        std::int64_t off = 0;
+        for (auto& p : params_) {
+          p.mutable_grad().copy_(fb.narrow(0, off, p.numel()).view_as(p));
+          off += p.numel();
+        }
+        const float* st = fb.data_ptr<float>() + off;
+        kl = st[0], cf = st[1], pg = st[2], vl = st[3];
+      }
       kl *= inv_n, cf *= inv_n, pg *= inv_n, vl *= inv_n;
       // Entropy bonus (detail 1.10): state-independent, so its minibatch mean is itself.
       auto entropy = gaussian_entropy(model_->log_std);

@@ -12,8 +12,11 @@ void RunningMeanStd::update(const torch::Tensor& batch) {
   auto b = batch.to(torch::kFloat64).reshape({-1, dim()});
   const double n = static_cast<double>(b.size(0));
   if (n == 0) return;
-  auto bm = b.mean(0);
-  auto bv = b.var(0, /*unbiased=*/false);
+  merge(n, b.mean(0), b.var(0, /*unbiased=*/false));
+}
+
+void RunningMeanStd::merge(double n, const torch::Tensor& bm, const torch::Tensor& bv) {
+  if (n == 0) return;
   // Chan et al.: merge (mean_, var_, count_) with (bm, bv, n).
   const double tot = count_ + n;
   auto delta = bm - mean_;
@@ -51,6 +54,12 @@ void ObsNormalizer::update(const torch::Tensor& raw) {
   refresh();
 }
 
+void ObsNormalizer::merge(double n, const torch::Tensor& batch_mean, const torch::Tensor& batch_var) {
+  if (!enabled_) return;
+  rms_.merge(n, batch_mean, batch_var);
+  refresh();
+}
+
 void ObsNormalizer::normalize(const torch::Tensor& raw, torch::Tensor& out) const {
   if (!enabled_) {
     out.copy_(raw);
@@ -76,14 +85,30 @@ RewardScaler::RewardScaler(int num_envs, double gamma, bool enabled, double clip
 
 void RewardScaler::scale(const float* reward, const std::uint8_t* terminated, const std::uint8_t* truncated,
                          float* out) {
+  accumulate(reward);
+  if (enabled_) rms_.update(returns_);
+  finish(reward, terminated, truncated, out);
+}
+
+void RewardScaler::accumulate(const float* reward) {
+  if (!enabled_) return;
+  const int n = static_cast<int>(returns_.numel());
+  double* R = returns_.data_ptr<double>();
+  for (int i = 0; i < n; ++i) R[i] = R[i] * gamma_ + reward[i];
+}
+
+void RewardScaler::merge(double n, const torch::Tensor& batch_mean, const torch::Tensor& batch_var) {
+  if (enabled_) rms_.merge(n, batch_mean, batch_var);
+}
+
+void RewardScaler::finish(const float* reward, const std::uint8_t* terminated, const std::uint8_t* truncated,
+                          float* out) {
   const int n = static_cast<int>(returns_.numel());
   if (!enabled_) {
     if (out != reward) std::copy(reward, reward + n, out);
     return;
   }
   double* R = returns_.data_ptr<double>();
-  for (int i = 0; i < n; ++i) R[i] = R[i] * gamma_ + reward[i];
-  rms_.update(returns_);
   const double inv = 1.0 / std::sqrt(rms_.var().item<double>() + kNormEps);
   for (int i = 0; i < n; ++i) {
     out[i] = static_cast<float>(std::clamp(reward[i] * inv, -clip_, clip_));

@@ -23,6 +23,25 @@ const RunConfig& validated(const RunConfig& cfg) {
   return cfg;
 }
 
+// Moments of a batch spread over ranks: each rank sums (x - shift) and (x - shift)^2 over its
+// rows (shift: the running mean, the same on every rank, so the sums stay well-conditioned), one
+// allreduce adds them, and the batch mean and population variance follow.
+void add_local_moments(std::vector<torch::Tensor>& parts, const torch::Tensor& x, const torch::Tensor& shift) {
+  auto d = x.to(torch::kFloat64).reshape({x.size(0), -1}) - shift;
+  parts.push_back(d.sum(0));
+  parts.push_back(d.square().sum(0));
+}
+
+struct Moments {
+  torch::Tensor mean, var;
+};
+
+Moments global_moments(const torch::Tensor& sums, std::int64_t at, std::int64_t dim, double n, const torch::Tensor& shift) {
+  auto m1 = sums.narrow(0, at, dim) / n;
+  auto m2 = sums.narrow(0, at + dim, dim) / n;
+  return Moments{shift + m1, (m2 - m1 * m1).clamp_min(0.0)};
+}
+
 }  // namespace
 
 NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h) {
@@ -36,9 +55,12 @@ NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h) {
   return s;
 }
 
-Trainer::Trainer(const RunConfig& cfg, VecEnv& env)
+Trainer::Trainer(const RunConfig& cfg, VecEnv& env) : Trainer(cfg, env, nullptr) {}
+
+Trainer::Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm)
     : cfg_(validated(cfg)),
       env_(env),
+      comm_(comm && comm->size() > 1 ? comm : nullptr),
       N_(env.num_envs()),
       T_(cfg.ppo.steps_per_env),
       obs_dim_(env.obs_dim()),
@@ -51,12 +73,83 @@ Trainer::Trainer(const RunConfig& cfg, VecEnv& env)
       gamma_(step_gamma(cfg.ppo, cfg.task.sim.h)),
       lambda_(step_lambda(cfg.ppo, cfg.task.sim.h)),
       start_(std::chrono::steady_clock::now()) {
-  const std::int64_t batch = static_cast<std::int64_t>(T_) * N_;
+  N_total_ = N_;
+  env_offset_ = 0;
+  if (comm_) {
+    const int W = comm_->size();
+    // Same env count and config on every rank, or nothing lines up.
+    const auto ns = allgather_int(*comm_, N_, "env counts");
+    for (int r = 1; r < W; ++r)
+      if (ns[static_cast<std::size_t>(r)] != ns[0])
+        throw DistError("rank " + std::to_string(r) + " has " + std::to_string(ns[static_cast<std::size_t>(r)]) +
+                        " envs, rank 0 has " + std::to_string(ns[0]) + ": every rank needs the same train.envs");
+    const std::string toml = to_toml(cfg_);
+    const auto hs = allgather_int(*comm_, static_cast<std::int64_t>(hash_tensors({bytes_to_tensor(toml)})), "config check");
+    for (int r = 1; r < W; ++r)
+      if (hs[static_cast<std::size_t>(r)] != hs[0])
+        throw DistError("rank " + std::to_string(r) + " runs another config than rank 0 (every rank needs the same --config, "
+                        "--set and --seed)");
+    N_total_ = static_cast<std::int64_t>(N_) * W;
+    env_offset_ = static_cast<std::int64_t>(N_) * comm_->rank();
+    dp_ = DataParallel{comm_, env_offset_, N_total_};
+    noise_all_ = torch::empty({T_, N_total_, act_dim_}, torch::kFloat32);
+    // The initial parameters are rank 0's (they are already equal, from the same seed).
+    torch::NoGradGuard ng;
+    auto params = model_->parameters();
+    std::vector<torch::Tensor> flat;
+    for (auto& p : params) flat.push_back(p.detach().reshape({-1}));
+    auto fb = torch::cat(flat);
+    comm_->broadcast(fb, 0, "initial parameters");
+    std::int64_t off = 0;
+    for (auto& p : params) {
+      p.detach().copy_(fb.narrow(0, off, p.numel()).view_as(p));
+      off += p.numel();
+    }
+  }
+  const std::int64_t batch = static_cast<std::int64_t>(T_) * N_total_;
   if (cfg.train.total_steps > 0) planned_iters_ = std::max<std::int64_t>(1, (cfg.train.total_steps + batch - 1) / batch);
   env_obs_ = torch::from_blob(const_cast<float*>(env.obs()), {N_, obs_dim_}, torch::kFloat32);
   env_final_obs_ = torch::from_blob(const_cast<float*>(env.final_obs()), {N_, obs_dim_}, torch::kFloat32);
   env_.reset(cfg.train.seed);
-  obs_norm_.update(env_obs_);  // every raw observation enters the statistics once, when first seen
+  // every raw observation enters the statistics once, when first seen
+  if (comm_)
+    merge_obs_dist(env_obs_);
+  else
+    obs_norm_.update(env_obs_);
+}
+
+void Trainer::dist_moments(const torch::Tensor& raw_obs, bool with_returns, torch::Tensor& obs_mean, torch::Tensor& obs_var) {
+  const bool no = obs_norm_.enabled(), nr = with_returns && rew_scale_.enabled();
+  obs_mean = obs_var = torch::Tensor();
+  if (!no && !nr) return;
+  std::vector<torch::Tensor> parts;
+  torch::Tensor obs_shift, ret_shift;
+  if (no) {
+    obs_shift = obs_norm_.stats().mean().clone();
+    add_local_moments(parts, raw_obs, obs_shift);
+  }
+  if (nr) {
+    ret_shift = rew_scale_.stats().mean().clone();
+    add_local_moments(parts, rew_scale_.returns().reshape({-1, 1}), ret_shift);
+  }
+  auto sums = torch::cat(parts);
+  comm_->allreduce_sum(sums, "normaliser statistics");
+  const double n = static_cast<double>(N_total_);
+  if (no) {
+    auto m = global_moments(sums, 0, obs_dim_, n, obs_shift);
+    obs_mean = m.mean;
+    obs_var = m.var;
+  }
+  if (nr) {
+    const auto m = global_moments(sums, no ? 2 * obs_dim_ : 0, 1, n, ret_shift);
+    rew_scale_.merge(n, m.mean, m.var);
+  }
+}
+
+void Trainer::merge_obs_dist(const torch::Tensor& raw_obs) {
+  torch::Tensor m, v;
+  dist_moments(raw_obs, false, m, v);
+  if (m.defined()) obs_norm_.merge(static_cast<double>(N_total_), m, v);
 }
 
 double Trainer::progress() const {
@@ -91,6 +184,7 @@ void Trainer::rollout(IterationMetrics& m) {
   const int W = updater_.workers();
   double inf_s = 0;
   auto since = [](clock::time_point t) { return std::chrono::duration<double>(clock::now() - t).count(); };
+  torch::Tensor obs_mean, obs_var;  // distributed: this step's observation moments over all ranks
   for (int t = 0; t < T_; ++t) {
     // Policy and value of all envs, data-parallel over the update workers (rows split evenly).
     const auto ti = clock::now();
@@ -115,7 +209,16 @@ void Trainer::rollout(IterationMetrics& m) {
 
     const std::uint8_t* term = env_.terminated();
     const std::uint8_t* trunc = env_.truncated();
-    rew_scale_.scale(env_.reward(), term, trunc, b.rewards[t].data_ptr<float>());
+    if (comm_) {
+      // The returns' moments are merged now, the observations' after the truncation bootstrap
+      // below (which normalises final observations with the statistics before this step), as in
+      // the single-process order; both in the one allreduce of merge_stats_dist.
+      rew_scale_.accumulate(env_.reward());
+      dist_moments(env_obs_, true, obs_mean, obs_var);
+      rew_scale_.finish(env_.reward(), term, trunc, b.rewards[t].data_ptr<float>());
+    } else {
+      rew_scale_.scale(env_.reward(), term, trunc, b.rewards[t].data_ptr<float>());
+    }
     std::memcpy(b.terminated[t].data_ptr<std::uint8_t>(), term, N_);
     std::memcpy(b.truncated[t].data_ptr<std::uint8_t>(), trunc, N_);
     const auto& fin = env_.finished();
@@ -138,16 +241,35 @@ void Trainer::rollout(IterationMetrics& m) {
       len_sum += e.length;
       succeeded += e.success;
     }
-    obs_norm_.update(env_obs_);
+    if (comm_) {
+      if (obs_mean.defined()) obs_norm_.merge(static_cast<double>(N_total_), obs_mean, obs_var);
+    } else {
+      obs_norm_.update(env_obs_);
+    }
     auto next = b.obs[t + 1];
     obs_norm_.normalize(env_obs_, next);
   }
   const auto tv = clock::now();
   b.values[T_].copy_(model_->value(b.obs[T_]));
   inf_s += since(tv);
-  if (!torch::isfinite(b.rewards).all().item<bool>() || !torch::isfinite(b.obs).all().item<bool>() ||
-      !torch::isfinite(b.values).all().item<bool>())
-    throw NonFiniteError("rollout of iteration " + std::to_string(iteration_ + 1) +
+  bool bad = !torch::isfinite(b.rewards).all().item<bool>() || !torch::isfinite(b.obs).all().item<bool>() ||
+             !torch::isfinite(b.values).all().item<bool>();
+  std::string where;
+  if (comm_) {
+    // The job's episode statistics, and whether any rank saw a non-finite value (all stop).
+    auto s = torch::tensor({static_cast<double>(episodes), ret_sum, len_sum, static_cast<double>(succeeded), bad ? 1.0 : 0.0},
+                           torch::kFloat64);
+    comm_->allreduce_sum(s, "episode statistics");
+    const double* a = s.data_ptr<double>();
+    episodes = static_cast<std::int64_t>(a[0]);
+    ret_sum = a[1];
+    len_sum = a[2];
+    succeeded = static_cast<std::int64_t>(a[3]);
+    if (a[4] > 0) where = " on " + std::to_string(static_cast<int>(a[4])) + " rank(s)" + (bad ? ", this one among them" : "");
+    bad = a[4] > 0;
+  }
+  if (bad)
+    throw NonFiniteError("rollout of iteration " + std::to_string(iteration_ + 1) + where +
                          ": non-finite reward, observation or value (check the env's diverged counter "
                          "and the normaliser statistics)");
   m.env_s = env_s;
@@ -163,28 +285,42 @@ IterationMetrics Trainer::iterate() {
   const auto t0 = clock::now();
   IterationMetrics m;
   auto gen = at::make_generator<at::CPUGeneratorImpl>(rng::mix_seed(cfg_.train.seed, kIterStream, iteration_));
-  buf_.noise.normal_(0.0, 1.0, gen);
+  if (comm_) {
+    // The noise of all ranks' envs, as one process with N_total envs draws it; this rank's part.
+    comm_->heartbeat(iteration_ + 1);
+    noise_all_.normal_(0.0, 1.0, gen);
+    buf_.noise.copy_(noise_all_.narrow(1, env_offset_, N_));
+  } else {
+    buf_.noise.normal_(0.0, 1.0, gen);
+  }
   const double lr = current_lr();
   rollout(m);
   const auto tg = clock::now();
   compute_gae(buf_, gamma_, lambda_, cfg_.ppo.bootstrap_truncated);
   const auto t1 = clock::now();
   try {
-    m.update = updater_.update(buf_, lr, gen);
+    m.update = updater_.update(buf_, lr, gen, comm_ ? &dp_ : nullptr);
   } catch (const NonFiniteError& e) {
     throw NonFiniteError("iteration " + std::to_string(iteration_ + 1) + ", " + e.what());
   }
   const auto t2 = clock::now();
   ++iteration_;
-  global_step_ += static_cast<std::int64_t>(T_) * N_;
+  global_step_ += static_cast<std::int64_t>(T_) * N_total_;
   m.iteration = iteration_;
   m.global_step = global_step_;
   m.rollout_s = std::chrono::duration<double>(tg - t0).count();
   m.gae_s = std::chrono::duration<double>(t1 - tg).count();
   m.update_s = std::chrono::duration<double>(t2 - t1).count();
   m.iteration_s = std::chrono::duration<double>(t2 - t0).count();
-  m.sps = static_cast<double>(T_) * N_ / m.iteration_s;
-  m.wall_s = wall_s_ = wall_offset_ + std::chrono::duration<double>(t2 - start_).count();
+  m.sps = static_cast<double>(T_) * N_total_ / m.iteration_s;
+  m.wall_s = wall_offset_ + std::chrono::duration<double>(t2 - start_).count();
+  if (comm_) {
+    // Rank 0's clock for everyone: the time budget and the learning rate must agree.
+    auto w = torch::tensor({m.wall_s}, torch::kFloat64);
+    comm_->broadcast(w, 0, "wall time");
+    m.wall_s = w.item<double>();
+  }
+  wall_s_ = m.wall_s;
   m.action_std = model_->log_std.detach().exp().mean().item<double>();
   return m;
 }
@@ -196,7 +332,41 @@ IterationMetrics Trainer::iterate() {
 //   optim.<param>.{exp_avg, exp_avg_sq, step}
 //   obs_rms.{mean, var, count}, ret_rms.{mean, var, count, returns} (float64)
 //   env.state              EnvSnapshot bytes (empty if the env has none)
+std::uint64_t Trainer::state_hash() const {
+  std::vector<torch::Tensor> ts;
+  for (const auto& p : model_->parameters()) ts.push_back(p.detach());
+  for (const RunningMeanStd* r : {&obs_norm_.stats(), &rew_scale_.stats()}) {
+    ts.push_back(r->mean());
+    ts.push_back(r->var());
+    ts.push_back(torch::tensor(r->count(), torch::kFloat64));
+  }
+  ts.push_back(int_tensor(iteration_));
+  return hash_tensors(ts);
+}
+
+// Distributed checkpoints add dist.world_size and, in rank 0's dictionary, dist.rank_<r>
+// (r = 1 .. size-1): rank r's env.state and ret_rms.returns as an encoded dictionary.
 TensorDict Trainer::state_dict() const {
+  TensorDict d = local_state_dict();
+  if (!comm_) return d;
+  const int W = comm_->size();
+  const auto hs = allgather_int(*comm_, static_cast<std::int64_t>(state_hash()), "parameter check");
+  std::string differ;
+  for (int r = 1; r < W; ++r)
+    if (hs[static_cast<std::size_t>(r)] != hs[0]) differ += (differ.empty() ? "" : ", ") + std::to_string(r);
+  if (!differ.empty())
+    throw DistError("parameter check at iteration " + std::to_string(iteration_) + ": the parameters or normaliser "
+                    "statistics of rank(s) " + differ + " differ from rank 0's: the ranks have diverged, stopping "
+                    "(the last checkpoint is kept)");
+  const TensorDict own{{"env.state", d.at("env.state")}, {"ret_rms.returns", d.at("ret_rms.returns")}};
+  const auto parts = gather_bytes(*comm_, encode_tensors(own), 0, "checkpoint");
+  for (int r = 1; r < static_cast<int>(parts.size()); ++r)
+    d["dist.rank_" + std::to_string(r)] = bytes_to_tensor(parts[static_cast<std::size_t>(r)]);
+  d["dist.world_size"] = int_tensor(W);
+  return d;
+}
+
+TensorDict Trainer::local_state_dict() const {
   TensorDict d;
   save_policy(d, model_, cfg_.ppo);
   d["meta.num_envs"] = int_tensor(N_);
@@ -213,9 +383,28 @@ TensorDict Trainer::state_dict() const {
   return d;
 }
 
-bool Trainer::load_state_dict(const TensorDict& d, const std::string& source) {
-  check_format_version(d, source);
-  DictSpec expected = spec_of(state_dict());
+bool Trainer::load_state_dict(const TensorDict& d_in, const std::string& source) {
+  check_format_version(d_in, source);
+  // A distributed checkpoint: the same number of ranks, and this rank's own part.
+  const auto ws = d_in.find("dist.world_size");
+  const std::int64_t written_by = ws == d_in.end() ? 1 : tensor_int(ws->second);
+  if (written_by != world_size())
+    throw CheckpointError("checkpoint '" + source + "' was written by a job of " + std::to_string(written_by) +
+                          " rank(s), this job has " + std::to_string(world_size()) + ": resume it with WORLD_SIZE=" +
+                          std::to_string(written_by));
+  TensorDict d;
+  for (const auto& [k, v] : d_in)
+    if (k.rfind("dist.", 0) != 0) d[k] = v;
+  if (rank() > 0) {
+    const std::string key = "dist.rank_" + std::to_string(rank());
+    const TensorDict own = decode_tensors(tensor_to_bytes(require_tensor(d_in, key, source)), source + " (" + key + ")");
+    for (const char* k : {"env.state", "ret_rms.returns"}) {
+      auto it = own.find(k);
+      if (it == own.end()) throw CheckpointError("checkpoint '" + source + "': " + key + " has no " + k);
+      d[k] = it->second;
+    }
+  }
+  DictSpec expected = spec_of(local_state_dict());
   for (const char* var : {"meta.config_toml", "meta.activation", "env.state"}) {
     auto it = d.find(var);
     if (it != d.end()) expected[var].shape = it->second.sizes().vec();
@@ -240,7 +429,10 @@ bool Trainer::load_state_dict(const TensorDict& d, const std::string& source) {
   if (restore_env(env_, d, rng::mix_seed(cfg_.train.seed, kEnvResetStream, static_cast<std::uint64_t>(iteration_))))
     return true;
   rew_scale_.reset_returns();
-  obs_norm_.update(env_obs_);
+  if (comm_)
+    merge_obs_dist(env_obs_);
+  else
+    obs_norm_.update(env_obs_);
   return false;
 }
 

@@ -24,6 +24,21 @@ struct NonFiniteError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+class Comm;  // dist.hpp
+
+// Data-parallel update (dist.hpp): this rank's buffer holds envs [env_offset, env_offset + N) of
+// a job of num_envs_total envs. The minibatches are those of one process with num_envs_total
+// envs (the same permutation of all T x num_envs_total samples, from the same generator); each
+// rank evaluates the samples of its envs, and one allreduce per minibatch sums the gradients
+// (all parameters flattened into one buffer, with the minibatch's loss and KL sums), which are
+// then exactly the single-process minibatch gradient up to float rounding: every sample's term is
+// divided by the whole minibatch's size. The advantage normalisation uses the moments of the
+// whole minibatch (one small allreduce per epoch for all minibatches).
+struct DataParallel {
+  Comm* comm = nullptr;
+  std::int64_t env_offset = 0, num_envs_total = 0;
+};
+
 // Diagnostics of one update, averaged over the minibatches that were applied.
 struct UpdateStats {
   double approx_kl = 0;           // E[(r - 1) - log r], r = pi/pi_old (Schulman's k3 estimator)
@@ -47,13 +62,16 @@ class PPOUpdater {
 
   // One update on buf (which must hold advantages/returns, see compute_gae). Minibatch order is
   // drawn from `gen`. Throws NonFiniteError (naming iteration-local epoch and minibatch).
-  UpdateStats update(const RolloutBuffer& buf, double lr, at::Generator& gen);
+  // With dp (non-null), a data-parallel update (see DataParallel): every rank must call it.
+  UpdateStats update(const RolloutBuffer& buf, double lr, at::Generator& gen, const DataParallel* dp = nullptr);
 
   // Adam's moments and step counts as named tensors: optim.<param>.{exp_avg,exp_avg_sq,step}.
   void save(TensorDict& d) const;
   void load(const TensorDict& d);
 
   torch::optim::Adam& optimizer() { return opt_; }
+  // Allreduces per update call and the bytes of each gradient allreduce (for the reports).
+  std::int64_t grad_allreduce_bytes() const;
   int workers() const { return pool_->size(); }
   // Run f(w, model_w) on every worker at once (model_0 is the model, others its replicas) and
   // wait; for data-parallel inference (the Trainer's rollout). f must not change parameters.

@@ -21,6 +21,10 @@ class RunningMeanStd {
   explicit RunningMeanStd(int dim = 1);
   // batch: (B, dim) or (B) when dim == 1, any floating dtype. B >= 1.
   void update(const torch::Tensor& batch);
+  // Merge a batch given by its moments: n rows, mean and population variance (dim) float64.
+  // update(batch) is merge(B, batch.mean(0), batch.var(0)); distributed training merges the
+  // moments of the batch over all ranks.
+  void merge(double n, const torch::Tensor& batch_mean, const torch::Tensor& batch_var);
   int dim() const { return static_cast<int>(mean_.numel()); }
   const torch::Tensor& mean() const { return mean_; }  // (dim) float64
   const torch::Tensor& var() const { return var_; }    // (dim) float64
@@ -42,6 +46,8 @@ class ObsNormalizer {
  public:
   ObsNormalizer(int obs_dim, bool enabled, double clip);
   void update(const torch::Tensor& raw);  // (B, obs_dim)
+  // The batch as its moments (RunningMeanStd::merge); a no-op when disabled.
+  void merge(double n, const torch::Tensor& batch_mean, const torch::Tensor& batch_var);
   // out (B, obs_dim) float32, may alias nothing; raw (B, obs_dim) float32.
   void normalize(const torch::Tensor& raw, torch::Tensor& out) const;
   torch::Tensor normalize(const torch::Tensor& raw) const;
@@ -69,6 +75,13 @@ class RewardScaler {
   // reward, ended (terminated | truncated): num_envs each. out: num_envs float32 (may == reward).
   void scale(const float* reward, const std::uint8_t* terminated, const std::uint8_t* truncated,
              float* out);
+  // scale() in three parts, for distributed training: accumulate the returns, merge the
+  // moments of all ranks' returns into the statistics, then scale and reset ended episodes.
+  // scale() == accumulate; merge(moments of returns()); finish. No-ops when disabled (finish copies).
+  void accumulate(const float* reward);
+  const torch::Tensor& returns() const { return returns_; }
+  void merge(double n, const torch::Tensor& batch_mean, const torch::Tensor& batch_var);
+  void finish(const float* reward, const std::uint8_t* terminated, const std::uint8_t* truncated, float* out);
   bool enabled() const { return enabled_; }
   const RunningMeanStd& stats() const { return rms_; }
   void reset_returns() { returns_.zero_(); }  // after the env was reset (all episodes new)

@@ -20,6 +20,7 @@
 #include "otter/config.hpp"
 #include "otter/vec_env.hpp"
 #include "otter_rl/checkpoint.hpp"
+#include "otter_rl/dist.hpp"
 #include "otter_rl/metrics.hpp"
 #include "otter_rl/policy.hpp"
 #include "otter_rl/ppo.hpp"
@@ -41,6 +42,18 @@ class Trainer {
   // (the env's size is); cfg.train.threads is the number of update workers (see ppo.hpp; call
   // configure_threads first). Throws ConfigError if cfg breaks a rule of validate(RunConfig).
   Trainer(const RunConfig& cfg, VecEnv& env);
+  // One rank of a data-parallel job (dist.hpp) when comm has more than one rank (else as above).
+  // Every rank has the same config and the same number of envs N, and env holds envs
+  // rank*N .. (rank+1)*N-1 of one big env (DockingEnv::set_env_index_offset). The job then follows
+  // one process with size*N envs to within float rounding: the action noise and the minibatch
+  // permutations are drawn for all size*N envs (each rank uses its part), the normaliser and
+  // reward-scaler statistics merge the moments of all ranks at every step (one small allreduce
+  // per env step), the gradients are summed with one allreduce per minibatch (PPOUpdater), the
+  // episode statistics are summed and the wall time is rank 0's. The initial parameters are
+  // broadcast from rank 0. Collective: the constructor, iterate(), state_dict(), load_state_dict()
+  // and save_checkpoint() must be called on every rank in the same order. comm must outlive the
+  // Trainer. Throws DistError if the ranks' env counts differ.
+  Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm);
 
   // Rollout + update. Throws NonFiniteError (non-finite loss, gradient, reward or observation);
   // the Trainer's state is then unusable, the caller keeps its last checkpoint.
@@ -61,6 +74,11 @@ class Trainer {
   // Complete state as named tensors (see trainer.cpp for the names) and back. load checks the
   // layout first (names every missing/extra tensor). Returns false if the env could not be
   // restored exactly (no EnvSnapshot): it was reset, so the resumed run is not bit-identical.
+  // Distributed: state_dict() is collective; it first checks that every rank holds the same
+  // parameters and statistics (a hash of them from every rank, DistError naming the ranks that
+  // differ from rank 0) and gathers every rank's own part (env snapshot, running returns) into
+  // rank 0's dictionary as dist.rank_<r> (r >= 1); the other ranks get their own state only.
+  // load_state_dict on rank r takes its own part from such a dictionary.
   TensorDict state_dict() const;
   bool load_state_dict(const TensorDict& d, const std::string& source = "<dict>");
   void save_checkpoint(const std::string& path) const { save_tensors(path, state_dict()); }
@@ -70,13 +88,28 @@ class Trainer {
   const ObsNormalizer& obs_normalizer() const { return obs_norm_; }
   const RunConfig& config() const { return cfg_; }
   const RolloutBuffer& buffer() const { return buf_; }
+  Comm* comm() const { return comm_; }
+  int rank() const { return comm_ ? comm_->rank() : 0; }
+  int world_size() const { return comm_ ? comm_->size() : 1; }
+  std::int64_t num_envs_total() const { return N_total_; }
 
  private:
   void rollout(IterationMetrics& m);
+  TensorDict local_state_dict() const;
+  // Distributed, one allreduce: the moments of every rank's observations raw_obs (returned in
+  // obs_mean, obs_var, not yet merged; undefined when observation normalisation is off) and, with
+  // with_returns, of the reward scaler's running returns (merged into its statistics).
+  void dist_moments(const torch::Tensor& raw_obs, bool with_returns, torch::Tensor& obs_mean, torch::Tensor& obs_var);
+  void merge_obs_dist(const torch::Tensor& raw_obs);  // dist_moments, then merge the observations'
+  std::uint64_t state_hash() const;
 
   RunConfig cfg_;
   VecEnv& env_;
+  Comm* comm_ = nullptr;  // null or size 1: single process
   int N_, T_, obs_dim_, act_dim_;
+  std::int64_t N_total_, env_offset_;  // all ranks' envs; this rank's first env
+  DataParallel dp_;
+  torch::Tensor noise_all_;  // distributed: (T, N_total, act_dim) action noise of all ranks
   ActorCritic model_;
   PPOUpdater updater_;
   ObsNormalizer obs_norm_;
