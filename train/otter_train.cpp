@@ -198,6 +198,7 @@ struct Options {
   std::string master_addr, ifname;
   int master_port = -1, world_size = -1, rank = -1, local_rank = -1;
   double dist_timeout = -1;
+  std::string dist_sampling = "exact";
 };
 
 // A checkpoint's bytes: latest.pt holds everything to resume (an off-policy learner's replay
@@ -247,6 +248,12 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
                budget_text(cfg.train, off_policy).c_str(), static_cast<unsigned long>(cfg.train.seed),
                ("learner workers " + std::to_string(threads) + ", env threads " + std::to_string(kTrainingEnvThreads) + ", " + thread_info()).c_str(),
                run_dir.string().c_str());
+  if constexpr (!off_policy) {
+    if (writer && world > 1)
+      std::fprintf(stderr, "  distributed: %d ranks over Gloo; per iteration %d collectives (+1 stop check), of them %d gradient "
+                   "allreduces of %lld bytes each\n", world, tr.collectives_per_iteration(),
+                   cfg.ppo.epochs * std::max(1, cfg.ppo.minibatches), static_cast<long long>(tr.gradient_allreduce_bytes()));
+  }
   if (const double stream = best_shaping_stream(cfg); writer && !(cfg.task.reward.dock_bonus > stream))
     std::fprintf(stderr,
                  "otter_train: note: reward.dock_bonus = %g is below the best shaping stream r_max gamma / (1 - gamma) = %.0f:"
@@ -373,6 +380,10 @@ int main(int argc, char** argv) {
                    "seconds a rendezvous or collective may wait for the other ranks before the job stops with an error "
                    "naming the rank (OTTER_DIST_TIMEOUT; default 60)")
       ->check(CLI::PositiveNumber);
+  dist->add_option("--dist-sampling", o.dist_sampling,
+                   "exact: the job draws the noise and minibatches of one process with all ranks' envs (follows it to float "
+                   "rounding; O(ranks) work per rank); rank: each rank draws its own (scales; default exact)")
+      ->check(CLI::IsMember({"exact", "rank"}));
   dist->add_option("--dist-ifname", o.ifname, "network interface for Gloo (GLOO_SOCKET_IFNAME; default: by host name)");
   CLI11_PARSE(app, argc, argv);
 
@@ -490,7 +501,7 @@ int main(int argc, char** argv) {
       if (comm) {
         // This rank's envs are envs rank*N .. (rank+1)*N-1 of one big env.
         env.set_env_index_offset(static_cast<std::uint64_t>(rank) * static_cast<std::uint64_t>(cfg.train.envs));
-        Trainer tr(cfg, env, comm.get());
+        Trainer tr(cfg, env, comm.get(), o.dist_sampling == "rank");
         return train_loop(tr, cfg, run_dir, resume_from, threads, comm.get(), resume_from.empty() ? nullptr : &resume_dict);
       }
       Trainer tr(cfg, env);

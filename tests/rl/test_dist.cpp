@@ -69,7 +69,16 @@ void run_ranks(int world, const std::function<void(int, Comm&)>& f, double timeo
       auto comm = make_comm(dist_cfg(r, world, port, timeout_s));
       f(r, *comm);
     }));
-  for (auto& x : fs) x.get();
+  // Every rank's error (the first one to fail is the cause; the others see it leave).
+  std::string errors;
+  for (int r = 0; r < world; ++r) {
+    try {
+      fs[static_cast<std::size_t>(r)].get();
+    } catch (const std::exception& e) {
+      errors += "rank " + std::to_string(r) + ": " + e.what() + "\n";
+    }
+  }
+  if (!errors.empty()) throw std::runtime_error(errors);
 }
 
 RunConfig small_cfg(int envs, int threads) {
@@ -257,6 +266,34 @@ TEST(Dist, CheckpointResumesEveryRankExactly) {
   } catch (const CheckpointError& e) {
     EXPECT_NE(std::string(e.what()).find("WORLD_SIZE=2"), std::string::npos) << e.what();
   }
+}
+
+// --dist-sampling rank: each rank its own draws; the ranks still agree on every parameter and
+// metric, and the run is another one than the exact job's.
+TEST(Dist, RankSamplingKeepsTheRanksEqual) {
+  if (!comm_available()) GTEST_SKIP() << "built without Gloo";
+  configure_threads(1);
+  std::vector<RunResult> ranks(2), exact(2);
+  for (bool rs : {true, false})
+    run_ranks(2, [&](int r, Comm& c) {
+      RunConfig cfg = small_cfg(kN, 1);
+      DockingEnv env(cfg.task, kN, cfg.train.seed, 1);
+      env.set_env_index_offset(static_cast<std::uint64_t>(r) * kN);
+      Trainer tr(cfg, env, &c, rs);
+      auto& out = rs ? ranks[r] : exact[r];
+      for (int i = 0; i < 2; ++i) out.metrics.push_back(numbers(tr.iterate()));
+      out.params = flat_params(tr);
+      if (rs) {
+        const TensorDict d = tr.state_dict();
+        if (r == 0) {
+          EXPECT_EQ(tensor_int(d.at("dist.rank_sampling")), 1);
+        }
+      }
+    });
+  EXPECT_TRUE(torch::equal(ranks[0].params, ranks[1].params));
+  for (int i = 0; i < 2; ++i) EXPECT_TRUE(same(ranks[0].metrics[i], ranks[1].metrics[i])) << "iteration " << i + 1;
+  EXPECT_TRUE(torch::isfinite(ranks[0].params).all().item<bool>());
+  EXPECT_FALSE(torch::equal(ranks[0].params, exact[0].params));
 }
 
 TEST(Dist, DivergedParametersStopTheJobAtTheCheckpoint) {

@@ -81,8 +81,10 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
   const double clip = cfg_.clip_coef;
 
   // Data-parallel: the permutation runs over the samples of all ranks (sample b = t * Ntot + env).
-  const std::int64_t Ntot = dp ? dp->num_envs_total : N, Bperm = T * Ntot;
-  if (dp && (dp->comm == nullptr || dp->env_offset < 0 || dp->env_offset + N > Ntot))
+  const bool exact = dp && !dp->rank_sampling;        // permute the job's samples
+  const std::int64_t Ntot = exact ? dp->num_envs_total : N, Bperm = T * Ntot;
+  const std::int64_t world = dp ? dp->num_envs_total / N : 1;  // ranks (all hold N envs)
+  if (dp && (dp->comm == nullptr || dp->env_offset < 0 || dp->env_offset + N > dp->num_envs_total))
     throw std::invalid_argument("PPO: bad data-parallel layout");
 
   UpdateStats s;
@@ -100,9 +102,12 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
       for (int k = 0; k < M; ++k) {
         const std::int64_t lo = Bperm * k / M, hi = Bperm * (k + 1) / M;
         auto g = perm.narrow(0, lo, hi - lo);
-        auto e = g.remainder(Ntot) - dp->env_offset;
-        auto keep = (e >= 0).logical_and(e < N);
-        auto li = (g.div(Ntot, "floor") * N + e).masked_select(keep);
+        torch::Tensor li = g;
+        if (exact) {
+          auto e = g.remainder(Ntot) - dp->env_offset;
+          auto keep = (e >= 0).logical_and(e < N);
+          li = (g.div(Ntot, "floor") * N + e).masked_select(keep);
+        }
         local_idx.push_back(li);
         auto a = adv.index_select(0, li).to(torch::kFloat64);
         sums[k][0] = a.sum();
@@ -111,7 +116,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
       dp->comm->allreduce_sum(sums, "advantage moments");
       adv_mom = torch::empty({M, 2}, torch::kFloat64);
       for (int k = 0; k < M; ++k) {
-        const double n = static_cast<double>(Bperm * (k + 1) / M - Bperm * k / M);
+        const double n = static_cast<double>((Bperm * (k + 1) / M - Bperm * k / M) * (exact ? 1 : world));
         const double mean = sums[k][0].item<double>() / n;
         const double var = std::max(0.0, (sums[k][1].item<double>() - n * mean * mean) / std::max(1.0, n - 1));
         adv_mom[k][0] = mean;
@@ -133,7 +138,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
       // chunks of at most kChunkRows (gradients accumulate), which keeps activations in cache;
       // chunk j goes to worker j * W / chunks. Data-parallel: n is the whole minibatch, this
       // rank evaluates its nl samples of it.
-      const std::int64_t n = hi - lo, nl = idx.size(0);
+      const std::int64_t n = (hi - lo) * (dp && !exact ? world : 1), nl = idx.size(0);
       const double inv_n = 1.0 / static_cast<double>(n);
       const int W = pool_->size();
       const std::int64_t chunks = std::max<std::int64_t>(std::min<std::int64_t>(W, nl), (nl + kChunkRows - 1) / kChunkRows);

@@ -57,7 +57,7 @@ NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h) {
 
 Trainer::Trainer(const RunConfig& cfg, VecEnv& env) : Trainer(cfg, env, nullptr) {}
 
-Trainer::Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm)
+Trainer::Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm, bool rank_sampling)
     : cfg_(validated(cfg)),
       env_(env),
       comm_(comm && comm->size() > 1 ? comm : nullptr),
@@ -91,8 +91,8 @@ Trainer::Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm)
                         "--set and --seed)");
     N_total_ = static_cast<std::int64_t>(N_) * W;
     env_offset_ = static_cast<std::int64_t>(N_) * comm_->rank();
-    dp_ = DataParallel{comm_, env_offset_, N_total_};
-    noise_all_ = torch::empty({T_, N_total_, act_dim_}, torch::kFloat32);
+    dp_ = DataParallel{comm_, env_offset_, N_total_, rank_sampling};
+    if (!rank_sampling) noise_all_ = torch::empty({T_, N_total_, act_dim_}, torch::kFloat32);
     // The initial parameters are rank 0's (they are already equal, from the same seed).
     torch::NoGradGuard ng;
     auto params = model_->parameters();
@@ -150,6 +150,14 @@ void Trainer::merge_obs_dist(const torch::Tensor& raw_obs) {
   torch::Tensor m, v;
   dist_moments(raw_obs, false, m, v);
   if (m.defined()) obs_norm_.merge(static_cast<double>(N_total_), m, v);
+}
+
+int Trainer::collectives_per_iteration() const {
+  const int per_step = obs_norm_.enabled() || rew_scale_.enabled() ? 1 : 0;  // normaliser moments
+  const int epochs = cfg_.ppo.epochs, M = std::max(1, cfg_.ppo.minibatches);
+  // rollout steps, episode statistics, explained variance, per epoch the advantage moments and one
+  // gradient allreduce per minibatch, the wall-time broadcast
+  return T_ * per_step + 1 + 1 + epochs * (1 + M) + 1;
 }
 
 double Trainer::progress() const {
@@ -284,8 +292,13 @@ IterationMetrics Trainer::iterate() {
   using clock = std::chrono::steady_clock;
   const auto t0 = clock::now();
   IterationMetrics m;
-  auto gen = at::make_generator<at::CPUGeneratorImpl>(rng::mix_seed(cfg_.train.seed, kIterStream, iteration_));
-  if (comm_) {
+  std::uint64_t seed = cfg_.train.seed;
+  if (comm_ && dp_.rank_sampling) seed = rng::mix_seed(seed, kRankStream, static_cast<std::uint64_t>(comm_->rank()));
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(rng::mix_seed(seed, kIterStream, iteration_));
+  if (comm_ && dp_.rank_sampling) {
+    comm_->heartbeat(iteration_ + 1);
+    buf_.noise.normal_(0.0, 1.0, gen);
+  } else if (comm_) {
     // The noise of all ranks' envs, as one process with N_total envs draws it; this rank's part.
     comm_->heartbeat(iteration_ + 1);
     noise_all_.normal_(0.0, 1.0, gen);
@@ -363,6 +376,7 @@ TensorDict Trainer::state_dict() const {
   for (int r = 1; r < static_cast<int>(parts.size()); ++r)
     d["dist.rank_" + std::to_string(r)] = bytes_to_tensor(parts[static_cast<std::size_t>(r)]);
   d["dist.world_size"] = int_tensor(W);
+  d["dist.rank_sampling"] = int_tensor(dp_.rank_sampling ? 1 : 0);
   return d;
 }
 
@@ -392,6 +406,13 @@ bool Trainer::load_state_dict(const TensorDict& d_in, const std::string& source)
     throw CheckpointError("checkpoint '" + source + "' was written by a job of " + std::to_string(written_by) +
                           " rank(s), this job has " + std::to_string(world_size()) + ": resume it with WORLD_SIZE=" +
                           std::to_string(written_by));
+  if (comm_) {
+    const auto rs = d_in.find("dist.rank_sampling");
+    const bool was = rs != d_in.end() && tensor_int(rs->second) != 0;
+    if (was != dp_.rank_sampling)
+      throw CheckpointError("checkpoint '" + source + "' was written with " + (was ? "--dist-sampling rank" : "--dist-sampling exact") +
+                            ", this job has the other mode");
+  }
   TensorDict d;
   for (const auto& [k, v] : d_in)
     if (k.rfind("dist.", 0) != 0) d[k] = v;

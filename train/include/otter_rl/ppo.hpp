@@ -34,9 +34,13 @@ class Comm;  // dist.hpp
 // then exactly the single-process minibatch gradient up to float rounding: every sample's term is
 // divided by the whole minibatch's size. The advantage normalisation uses the moments of the
 // whole minibatch (one small allreduce per epoch for all minibatches).
+// With rank_sampling, each rank permutes its own T x N samples instead (from its own generator)
+// and minibatch k is the union of every rank's k-th share: the same sizes and the same global
+// gradient formula, O(1) work per rank in the number of ranks, but not the single-process run.
 struct DataParallel {
   Comm* comm = nullptr;
   std::int64_t env_offset = 0, num_envs_total = 0;
+  bool rank_sampling = false;
 };
 
 // Diagnostics of one update, averaged over the minibatches that were applied.

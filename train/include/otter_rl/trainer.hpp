@@ -30,7 +30,7 @@
 namespace otter::rl {
 
 // The learner's streams of rng::mix_seed(seed, stream, counter).
-constexpr std::uint64_t kInitStream = 1, kIterStream = 2, kEnvResetStream = 3;
+constexpr std::uint64_t kInitStream = 1, kIterStream = 2, kEnvResetStream = 3, kRankStream = 4;
 
 // The networks that the learner settings describe, for obs_dim inputs and act_dim actions, and
 // a task with control period h [s] (0: log_std_init as given, ignoring ppo.time_base_s).
@@ -53,7 +53,11 @@ class Trainer {
   // broadcast from rank 0. Collective: the constructor, iterate(), state_dict(), load_state_dict()
   // and save_checkpoint() must be called on every rank in the same order. comm must outlive the
   // Trainer. Throws DistError if the ranks' env counts differ.
-  Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm);
+  // rank_sampling: each rank draws its action noise and minibatch permutations from its own
+  // generator, seeded by (seed, rank, iteration), instead of drawing the job's: O(1) work per rank
+  // in the number of ranks (the exact draws cost O(ranks)), a run of the same algorithm but no
+  // longer the single-process run. Part of the checkpoint (a job resumes in the same mode).
+  Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm, bool rank_sampling = false);
 
   // Rollout + update. Throws NonFiniteError (non-finite loss, gradient, reward or observation);
   // the Trainer's state is then unusable, the caller keeps its last checkpoint.
@@ -92,6 +96,10 @@ class Trainer {
   int rank() const { return comm_ ? comm_->rank() : 0; }
   int world_size() const { return comm_ ? comm_->size() : 1; }
   std::int64_t num_envs_total() const { return N_total_; }
+  // Distributed: the collectives of one iterate() (without a KL early stop) and the size of one
+  // gradient allreduce [bytes]; see docs/training.md for the cost model.
+  int collectives_per_iteration() const;
+  std::int64_t gradient_allreduce_bytes() const { return updater_.grad_allreduce_bytes(); }
 
  private:
   void rollout(IterationMetrics& m);
