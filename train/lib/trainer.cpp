@@ -415,7 +415,7 @@ bool Trainer::load_state_dict(const TensorDict& d_in, const std::string& source)
   }
   TensorDict d;
   for (const auto& [k, v] : d_in)
-    if (k.rfind("dist.", 0) != 0) d[k] = v;
+    if (!comm_ || k.rfind("dist.", 0) != 0) d[k] = v;  // a single process keeps them: check_layout names them
   if (rank() > 0) {
     const std::string key = "dist.rank_" + std::to_string(rank());
     const TensorDict own = decode_tensors(tensor_to_bytes(require_tensor(d_in, key, source)), source + " (" + key + ")");
