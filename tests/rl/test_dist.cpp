@@ -16,6 +16,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -156,6 +157,31 @@ TEST(Dist, ConfigFromTorchrunVariables) {
   EXPECT_THROW(dist_config_from_env(), DistError);
   for (const char* v : {"MASTER_ADDR", "MASTER_PORT", "WORLD_SIZE", "RANK", "LOCAL_RANK", "OTTER_DIST_TIMEOUT"}) ::unsetenv(v);
   EXPECT_FALSE(dist_config_from_env().enabled());
+}
+
+// Rank r's envs are envs r*N .. (r+1)*N-1 of one big env: the same initial states, sensor noise
+// and autoresets, bit for bit.
+TEST(Dist, EnvIndexOffsetGivesTheBigEnvsStreams) {
+  TaskConfig task;
+  const int N = 48;
+  DockingEnv big(task, 2 * N, 5, 1), part(task, N, 5, 1);
+  part.set_env_index_offset(N);
+  part.reset(5);
+  std::vector<float> act(2 * 2 * N);
+  for (std::size_t i = 0; i < act.size(); ++i) act[i] = i % 2 ? 1.0f : 0.6f + 0.4f * std::sin(0.37f * static_cast<float>(i));
+  const int D = big.obs_dim();
+  for (int step = 0; step < 400; ++step) {
+    ASSERT_EQ(0, std::memcmp(big.obs() + N * D, part.obs(), sizeof(float) * N * D)) << "step " << step;
+    ASSERT_EQ(0, std::memcmp(big.reward() + N, part.reward(), sizeof(float) * N)) << "step " << step;
+    big.step(act.data(), act.size());
+    part.step(act.data() + 2 * N, 2 * N);
+  }
+  std::int64_t ended = 0;
+  for (int i = 0; i < N; ++i) {
+    EXPECT_EQ(big.episode_index(N + i), part.episode_index(i));
+    ended += part.episode_index(i);
+  }
+  EXPECT_GT(ended, 0) << "no episode ended: the autoreset went untested";
 }
 
 TEST(Dist, CollectivesOverLoopback) {
