@@ -76,6 +76,12 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(current, speed_max, nonneg);
   OTTER_F(current, dir_min_deg, any);
   OTTER_F(current, dir_max_deg, any);
+  OTTER_F(current, model, any);
+  OTTER_F(current, speed_sigma, nonneg);
+  OTTER_F(current, speed_tau_s, positive);
+  OTTER_F(current, speed_limit, positive);
+  OTTER_F(current, dir_sigma_deg, nonneg);
+  OTTER_F(current, dir_tau_s, positive);
 
   OTTER_F(sensors, enabled, any);
   OTTER_F(sensors, sigma_pos, nonneg);
@@ -124,6 +130,9 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(dock, u_min, any);
   OTTER_F(dock, u_max, any);
   OTTER_F(dock, e_psi_max_deg, nonneg);
+  OTTER_F(dock, collision, any);
+  OTTER_F(dock, body_half_width, positive);
+  OTTER_F(dock, body_depth, positive);
 }
 
 // The learner part of a RunConfig.
@@ -208,12 +217,12 @@ void visit_run(V&& v, C&... cs) {
 static_assert(sizeof(SimConfig) == 24, "update visit_task()");
 static_assert(sizeof(WorldConfig) == 7 * 8, "update visit_task()");
 static_assert(sizeof(InitConfig) == 8 * 8, "update visit_task()");
-static_assert(sizeof(CurrentConfig) == 5 * 8, "update visit_task()");
+static_assert(sizeof(CurrentConfig) == 11 * 8, "update visit_task()");
 static_assert(sizeof(SensorConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(ObsConfig) == 9 * 8, "update visit_task()");
 static_assert(sizeof(RewardConfig) == 21 * 8, "update visit_task()");
-static_assert(sizeof(DockConfig) == 5 * 8, "update visit_task()");
-static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 40 + 64 + 72 + 168 + 40, "update visit_task()");
+static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
+static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 72 + 168 + 64, "update visit_task()");
 static_assert(sizeof(PPOConfig) == 240, "update visit_learner()");
 static_assert(sizeof(TrainConfig) == 80, "update visit_learner()");
 static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");
@@ -263,6 +272,8 @@ std::string format_value(std::uint64_t x) { return std::to_string(x); }
 std::string format_value(bool x) { return x ? "true" : "false"; }
 std::string format_value(const std::string& x) { return quote(x); }
 std::string format_value(PropellerModel x) { return quote(to_string(x)); }
+std::string format_value(CurrentModel x) { return quote(to_string(x)); }
+std::string format_value(CollisionMode x) { return quote(to_string(x)); }
 std::string format_value(const std::vector<int>& x) {
   std::string s = "[";
   for (std::size_t i = 0; i < x.size(); ++i) s += (i ? ", " : "") + std::to_string(x[i]);
@@ -342,6 +353,20 @@ void read(const toml::node& n, PropellerModel& out) {
   for (PropellerModel p : {PropellerModel::instant, PropellerModel::lag})
     if (s == to_string(p)) { out = p; return; }
   throw BadValue{"expected \"instant\" or \"lag\", got " + quote(s)};
+}
+void read(const toml::node& n, CurrentModel& out) {
+  std::string s;
+  read(n, s);
+  for (CurrentModel m : {CurrentModel::constant, CurrentModel::gauss_markov})
+    if (s == to_string(m)) { out = m; return; }
+  throw BadValue{"expected \"constant\" or \"gauss-markov\", got " + quote(s)};
+}
+void read(const toml::node& n, CollisionMode& out) {
+  std::string s;
+  read(n, s);
+  for (CollisionMode m : {CollisionMode::off, CollisionMode::report, CollisionMode::fail})
+    if (s == to_string(m)) { out = m; return; }
+  throw BadValue{"expected \"off\", \"report\" or \"fail\", got " + quote(s)};
 }
 void read(const toml::node& n, std::vector<int>& out) {
   auto* a = n.as_array();
@@ -523,6 +548,14 @@ struct Checker {
     if (p != PropellerModel::instant && p != PropellerModel::lag)
       fail(key, "invalid propeller model " + std::to_string(static_cast<int>(p)));
   }
+  void operator()(const char* key, Rule, CurrentModel m) const {
+    if (m != CurrentModel::constant && m != CurrentModel::gauss_markov)
+      fail(key, "invalid current model " + std::to_string(static_cast<int>(m)));
+  }
+  void operator()(const char* key, Rule, CollisionMode m) const {
+    if (m != CollisionMode::off && m != CollisionMode::report && m != CollisionMode::fail)
+      fail(key, "invalid collision mode " + std::to_string(static_cast<int>(m)));
+  }
   void operator()(const char* key, Rule rule, const std::vector<int>& v) const {
     if (rule != Rule::layers) return;
     if (v.empty()) fail(key, "must list at least one hidden layer size");
@@ -567,6 +600,8 @@ struct Checker {
     OTTER_R(current.speed_min, le, current.speed_max);
     OTTER_R(current.dir_min_deg, le, current.dir_max_deg);
     OTTER_R(dock.u_min, le, dock.u_max);
+    // The varying current starts at its draw, which must lie within its saturation.
+    if (c.current.model == CurrentModel::gauss_markov) OTTER_R(current.speed_max, le, current.speed_limit);
 #undef OTTER_R
   }
 
@@ -658,6 +693,23 @@ const char* to_string(PropellerModel p) {
   switch (p) {
     case PropellerModel::instant: return "instant";
     case PropellerModel::lag: return "lag";
+  }
+  return "invalid";
+}
+
+const char* to_string(CurrentModel m) {
+  switch (m) {
+    case CurrentModel::constant: return "constant";
+    case CurrentModel::gauss_markov: return "gauss-markov";
+  }
+  return "invalid";
+}
+
+const char* to_string(CollisionMode m) {
+  switch (m) {
+    case CollisionMode::off: return "off";
+    case CollisionMode::report: return "report";
+    case CollisionMode::fail: return "fail";
   }
   return "invalid";
 }

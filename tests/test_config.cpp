@@ -536,6 +536,8 @@ TEST(RoundTrip, EveryKeyIsComparedAndRoundTripsExactly) {
       else if (auto* i = n.as_integer()) value = std::to_string(i->get() + 1);
       else if (auto* b = n.as_boolean()) value = b->get() ? "false" : "true";
       else if (key == "sim.propeller") value = "\"lag\"";
+      else if (key == "current.model") value = "\"gauss-markov\"";
+      else if (key == "dock.collision") value = "\"fail\"";
       else if (ends(".activation")) value = n.as_string()->get() == "relu" ? "\"tanh\"" : "\"relu\"";
       else if (ends(".noise")) value = "\"param\"";
       else if (key == "train.algo") value = algo == "td3" ? "\"ddpg\"" : "\"td3\"";

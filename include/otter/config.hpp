@@ -19,6 +19,14 @@
 namespace otter {
 
 enum class PropellerModel { instant, lag };
+// [current] model: "constant" (one current per episode, the thesis) or "gauss-markov" (speed and
+// direction vary as first-order Gauss-Markov processes about the episode's draw).
+enum class CurrentModel { constant, gauss_markov };
+// [dock] collision: what the env does with the dock's solid body (docs/docking-task.md §8).
+// "off": nothing (no contact test in the step; the thesis). "report": contacts are tested and
+// collisions recorded (DockingEnv::contact()), the episode goes on. "fail": a collision also ends
+// the episode as a failure (Outcome::collision) with reward.fail_penalty.
+enum class CollisionMode { off, report, fail };
 
 // [sim]: how the physics is stepped.
 struct SimConfig {
@@ -48,11 +56,22 @@ struct InitConfig {
   bool psi0_by_side = false;
 };
 
-// [current]: a constant ocean current per episode (§3). beta_c is the direction it flows towards.
+// [current]: the ocean current (§3). beta_c is the direction it flows towards. Each episode draws
+// V_c and beta_c uniformly; with model = "constant" they hold for the episode (the thesis), with
+// "gauss-markov" each varies about its draw as d(x - x0)/dt = -(x - x0) / tau + w (Fossen's
+// first-order Gauss-Markov process, mu = 1 / tau), w white noise scaled so that the stationary
+// standard deviation is sigma, stepped exactly (statistics independent of h); the speed is held
+// in [0, speed_limit].
 struct CurrentConfig {
   bool enabled = true;
   double speed_min = 0.0, speed_max = 0.5;        // [m/s]
   double dir_min_deg = 120.0, dir_max_deg = 240.0;  // [deg]
+  CurrentModel model = CurrentModel::constant;
+  double speed_sigma = 0.1;     // stationary std of V_c about its draw [m/s] (gauss-markov)
+  double speed_tau_s = 20.0;    // correlation time of V_c, 1 / mu [s]
+  double speed_limit = 1.0;     // V_c saturates at [0, speed_limit] [m/s]
+  double dir_sigma_deg = 15.0;  // stationary std of beta_c about its draw [deg]
+  double dir_tau_s = 20.0;      // correlation time of beta_c [s]
 };
 
 // [sensors]: white Gaussian measurement noise, no bias (§4). enabled = false gives exact
@@ -111,12 +130,17 @@ struct RewardConfig {
   double time_base_s = 0.05;  // [s]
 };
 
-// [dock]: the success conditions of §8, all at once.
+// [dock]: the success conditions of §8, all at once, and the dock's solid body: a rectangle
+// behind the dock face x = x_d (x_d - body_depth <= x <= x_d, abs(y - y_d) <= body_half_width)
+// that the hull's footprint (L x B about the vessel's position and heading) is tested against.
 struct DockConfig {
   double e_d_max = 1.0;          // [m]
   double x_min = 0.0;            // x >= x_min [m]
   double u_min = 0.0, u_max = 0.2;  // [m/s]
   double e_psi_max_deg = 45.0;   // [deg]
+  CollisionMode collision = CollisionMode::off;
+  double body_half_width = 1.6;  // [m]
+  double body_depth = 2.0;       // [m]
 };
 
 // The whole task.
@@ -286,6 +310,8 @@ inline bool operator!=(const TaskConfig& a, const TaskConfig& b) { return !(a ==
 inline bool operator!=(const RunConfig& a, const RunConfig& b) { return !(a == b); }
 
 const char* to_string(PropellerModel p);
+const char* to_string(CurrentModel m);   // "constant", "gauss-markov"
+const char* to_string(CollisionMode m);  // "off", "report", "fail"
 
 // The learner's per-control-step discount, GAE lambda and initial log-std for a control period
 // h [s] (ppo.time_base_s).
