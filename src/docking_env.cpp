@@ -37,6 +37,7 @@ const char* to_string(Outcome o) {
     case Outcome::out_of_bounds: return "out_of_bounds";
     case Outcome::step_limit: return "step_limit";
     case Outcome::diverged: return "diverged";
+    case Outcome::collision: return "collision";
   }
   return "unknown";
 }
@@ -61,6 +62,7 @@ constexpr std::int32_t kOutDocked = static_cast<std::int32_t>(Outcome::docked);
 constexpr std::int32_t kOutOob = static_cast<std::int32_t>(Outcome::out_of_bounds);
 constexpr std::int32_t kOutLimit = static_cast<std::int32_t>(Outcome::step_limit);
 constexpr std::int32_t kOutDiverged = static_cast<std::int32_t>(Outcome::diverged);
+constexpr std::int32_t kOutCollision = static_cast<std::int32_t>(Outcome::collision);
 
 // Measured and scaled observations of one block, SoA rows out[j * kBlock + l].
 struct ObsArgs {
@@ -148,6 +150,7 @@ struct DockingEnv::Scratch {
   alignas(64) std::int32_t bad[kBlock];
   alignas(64) std::int32_t out[kBlock];
   alignas(64) std::int32_t flag[kBlock];
+  alignas(64) std::int32_t coll[kBlock];  // 1: in collision with the dock's body (collide_block)
   alignas(64) double ret0[kBlock];  // returns before this step
   std::int64_t nonfinite = 0, clipped = 0, diverged = 0;
   std::vector<int>* ended = nullptr;
@@ -158,6 +161,8 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
   validate(cfg_);
   if (num_envs < 1) throw std::invalid_argument("DockingEnv: num_envs must be >= 1");
   tc_ = task::TaskConstants::from(cfg_);
+  tc_.hull_half_L = 0.5 * model_.p.L;  // the hull's footprint for the dock's body (§8)
+  tc_.hull_half_B = 0.5 * model_.p.B;
   tf_ = task::TaskConstantsF::from(tc_);
   kc_ = make_kernel_constants<float>(model_);
   opts_ = step_options(cfg_.sim);
@@ -188,6 +193,22 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
     step_obs_table_[k] = static_cast<float>(2.0 * k / ms - 1.0);
   }
 
+  collision_ = cfg_.dock.collision;
+  // §3 Gauss-Markov current, x - x0 -> phi (x - x0) + sigma sqrt(1 - phi^2) z per step of h with
+  // phi = exp(-h / tau): the exact discretisation of dx/dt = -(x - x0) / tau + w, whose noise scales
+  // as sqrt(h) (sigma sqrt(2 h / tau) for h << tau), so the statistics do not depend on h.
+  const CurrentConfig& cc = cfg_.current;
+  varying_current_ = cc.enabled && cc.model == CurrentModel::gauss_markov;
+  {
+    const double h = cfg_.sim.h;
+    const double phi_V = std::exp(-h / cc.speed_tau_s), phi_b = std::exp(-h / cc.dir_tau_s);
+    gm_[0] = static_cast<float>(phi_V);
+    gm_[1] = static_cast<float>(cc.speed_sigma * std::sqrt(1.0 - phi_V * phi_V));
+    gm_[2] = static_cast<float>(phi_b);
+    gm_[3] = static_cast<float>(task::deg2rad(cc.dir_sigma_deg) * std::sqrt(1.0 - phi_b * phi_b));
+    gm_[4] = static_cast<float>(cc.speed_limit);
+  }
+
   const std::size_t P = static_cast<std::size_t>(padded_);
   state_.resize(n_);
   obs_.assign(P * obs_dim_, 0.f);
@@ -208,6 +229,12 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
   noise_key_.assign(P, 0);
   Vc_.assign(P, 0.f);
   beta_.assign(P, 0.f);
+  in_collision_.assign(P, 0);
+  coll_.assign(n_, CollisionRecord{});
+  final_coll_.assign(n_, CollisionRecord{});
+  Vc0_.assign(P, 0.f);
+  beta0_.assign(P, 0.f);
+  current_key_.assign(P, 0);
   init_.assign(n_, EpisodeInit{});
   has_fixed_init_.assign(n_, 0);
   fixed_init_.assign(n_, EpisodeInit{});
@@ -304,6 +331,15 @@ void DockingEnv::begin_episode(int i) {
   Vc_[i] = static_cast<float>(in.V_c);
   beta_[i] = static_cast<float>(in.beta_c);
   noise_key_[i] = rng::Stream::make(seed_, static_cast<std::uint64_t>(i), episode_[i], rng::kSensor).key;
+  if (collision_ != CollisionMode::off) {
+    coll_[i] = CollisionRecord{};
+    in_collision_[i] = 0;
+  }
+  if (varying_current_) {
+    Vc0_[i] = Vc_[i];
+    beta0_[i] = beta_[i];
+    current_key_[i] = rng::Stream::make(seed_, static_cast<std::uint64_t>(i), episode_[i], rng::kCurrent).key;
+  }
   // e_d as the task pass computes it, from the state as stored (float).
   e_d_prev_[i] = task::errors_f(tf_, state_.eta[0][i], state_.eta[1][i], state_.eta[5][i]).e_d;
 }
@@ -378,6 +414,78 @@ void DockingEnv::sanitize_actions_block(int b, const float* actions, Scratch& s)
   }
 }
 
+void DockingEnv::collide_block(int b, Scratch& s) {
+  const int base = b * kBlock;
+  const int valid = std::min(kBlock, n_ - base);
+  const task::TaskConstantsF t = tf_;
+  {
+    const float* __restrict px = state_.eta[0].data() + base;
+    const float* __restrict py = state_.eta[1].data() + base;
+    const float* __restrict ppsi = state_.eta[5].data() + base;
+    const float* __restrict pu = state_.nu[0].data() + base;
+    const float* __restrict pv = state_.nu[1].data() + base;
+    std::int32_t* __restrict pc = s.coll;
+#pragma omp simd
+    for (int l = 0; l < kBlock; ++l) {
+      const float x = px[l], y = py[l], psi = ppsi[l];
+      float sp, cp;
+      simd::sincos(psi, sp, cp);
+      const task::ErrorsF e = task::errors_f(t, x, y, psi);
+      const std::int32_t c = task::collision_f(t, x, y, sp, cp, pu[l], pv[l], e.x_t, e.y_t, e.e_psi);
+      pc[l] = l < valid ? c : 0;  // padded lanes (a vessel at rest at the origin) never collide
+    }
+  }
+  // The records: a collision begins where the previous step was not in collision.
+  for (int l = 0; l < valid; ++l) {
+    const int i = base + l;
+    const std::uint8_t c = static_cast<std::uint8_t>(s.coll[l]);
+    if (c && !in_collision_[i]) {
+      CollisionRecord& r = coll_[i];
+      if (r.count == 0) {
+        const float u = state_.nu[0][i], v = state_.nu[1][i];
+        r.step = steps_[i] + 1;
+        r.speed = std::sqrt(u * u + v * v);
+        r.x = state_.eta[0][i];
+        r.y = state_.eta[1][i];
+      }
+      ++r.count;
+    }
+    in_collision_[i] = c;
+  }
+}
+
+void DockingEnv::current_block(int b) {
+  const int base = b * kBlock;
+  const float phi_V = gm_[0], s_V = gm_[1], phi_b = gm_[2], s_b = gm_[3], V_max = gm_[4];
+  float* __restrict pV = Vc_.data() + base;
+  float* __restrict pB = beta_.data() + base;
+  const float* __restrict pV0 = Vc0_.data() + base;
+  const float* __restrict pB0 = beta0_.data() + base;
+  const std::uint64_t* __restrict pkey = current_key_.data() + base;
+  const std::int32_t* __restrict psteps = steps_.data() + base;
+  float* __restrict pcn = state_.cur_n.data() + base;
+  float* __restrict pce = state_.cur_e.data() + base;
+#pragma omp simd
+  for (int l = 0; l < kBlock; ++l) {
+    // The current of step n + 1 from that of step n: draw n (steps already counted this step) of
+    // the episode's kCurrent stream, two normals for speed and direction.
+    const rng::Stream st{pkey[l]};
+    float z0, z1;
+    st.normal2f(static_cast<std::uint64_t>(static_cast<std::uint32_t>(psteps[l])), z0, z1);
+    float V = pV0[l] + phi_V * (pV[l] - pV0[l]) + s_V * z0;
+    V = simd::lt(V, 0.f) ? 0.f : V;
+    V = simd::gt(V, V_max) ? V_max : V;
+    const float B = pB0[l] + phi_b * (pB[l] - pB0[l]) + s_b * z1;
+    float sb, cb;
+    simd::sincos(B, sb, cb);
+    pV[l] = V;
+    pB[l] = B;
+    pcn[l] = V * cb;
+    pce[l] = V * sb;
+  }
+}
+
+template <bool Fail>
 std::int32_t DockingEnv::task_block(int b, Scratch& s) {
   const int base = b * kBlock;
   const int valid = std::min(kBlock, n_ - base);
@@ -392,6 +500,7 @@ std::int32_t DockingEnv::task_block(int b, Scratch& s) {
     const float* __restrict ppsi = state_.eta[5].data() + base;
     const float* __restrict pu = state_.nu[0].data() + base;
     const std::int32_t* __restrict pbad = s.bad;
+    [[maybe_unused]] const std::int32_t* __restrict pcoll = s.coll;
     const float* __restrict ac0 = a_cur_[0].data() + base;
     const float* __restrict ac1 = a_cur_[1].data() + base;
     float* __restrict ap0 = a_prev_[0].data() + base;
@@ -428,6 +537,7 @@ std::int32_t DockingEnv::task_block(int b, Scratch& s) {
       std::int32_t out = n >= max_steps ? kOutLimit : kOutRunning;
       out = inb ? out : kOutOob;
       out = dock ? kOutDocked : out;
+      if constexpr (Fail) out = pcoll[l] ? kOutCollision : out;  // a crash is no docking
       out = div ? kOutDiverged : out;
       const std::int32_t near = div ? 0 : task::near_boundary(t, e_d, x_t, e_psi, x, y, psi);
       const float terminal = out == kOutRunning ? 0.f : (out == kOutDocked ? t.dock_bonus : t.fail_penalty);
@@ -466,7 +576,7 @@ void DockingEnv::publish_block(int b, const Scratch& s) {
   for (int l = 0; l < kBlock; ++l) {
     const std::int32_t o = s.out[l];
     outcome_[base + l] = static_cast<std::uint8_t>(o);
-    terminated_[base + l] = o == kOutDocked || o == kOutOob || o == kOutDiverged;
+    terminated_[base + l] = o == kOutDocked || o == kOutOob || o == kOutDiverged || o == kOutCollision;
     truncated_[base + l] = o == kOutLimit;
   }
 }
@@ -477,7 +587,15 @@ void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch
   for (int b = b0; b < b1; ++b) {
     sanitize_actions_block(b, actions, s);
     step_blocks(kc_, state_, opts_, b, b + 1);
-    if (task_block(b, s)) {
+    std::int32_t flagged;
+    if (collision_ == CollisionMode::off) {
+      flagged = task_block<false>(b, s);
+    } else {
+      collide_block(b, s);
+      flagged = collision_ == CollisionMode::fail ? task_block<true>(b, s) : task_block<false>(b, s);
+    }
+    if (varying_current_) current_block(b);
+    if (flagged) {
       finish_block_scalar(b, s);
     } else {
       observe_block(b, s.obs);
@@ -498,7 +616,8 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
       const double x = state_.eta[0][i], y = state_.eta[1][i], psi = state_.eta[5][i], u = state_.nu[0][i];
       const task::Errors e = task::errors(tc_, x, y, psi);
       std::int32_t o = kOutRunning;
-      if (task::docked(tc_, e, u)) o = kOutDocked;
+      if (collision_ == CollisionMode::fail && s.coll[l]) o = kOutCollision;
+      else if (task::docked(tc_, e, u)) o = kOutDocked;
       else if (task::out_of_bounds(tc_, x, y)) o = kOutOob;
       else if (steps_[i] >= tc_.max_steps) o = kOutLimit;
       const float terminal = o == kOutRunning ? 0.f : (o == kOutDocked ? tf_.dock_bonus : tf_.fail_penalty);
@@ -526,6 +645,7 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
     ended_[i] = EpisodeStats{i, episode_[i], ret_[i], steps_[i], s.out[l] == kOutDocked, static_cast<std::uint8_t>(s.out[l])};
     final_state_[i] = state_.vessel(i);
     final_command_[i] = {state_.n_cmd[0][i], state_.n_cmd[1][i]};
+    if (collision_ != CollisionMode::off) final_coll_[i] = coll_[i];
     s.ended->push_back(i);
     ++episode_[i];
     begin_episode(i);

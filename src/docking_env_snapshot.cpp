@@ -49,8 +49,12 @@ struct Writer {
       out.append(reinterpret_cast<const char*>(&z), sizeof z);
     }
   }
-  // A value that must be the same in the env that loads the snapshot (e.g. the config).
+  // A value that must be the same in the env that loads the snapshot (e.g. the size).
   void same(std::string s, const char*) { vec(s, false); }
+  void config(const TaskConfig& c) {
+    std::string s = to_toml(c);
+    vec(s, false);
+  }
 };
 
 // Reads what Writer wrote. With apply == false it only checks, so that a bad snapshot leaves the
@@ -93,6 +97,21 @@ struct Reader {
     apply = a;
     if (got != s) bad(std::string("snapshot has another ") + what);
   }
+  // The task config compares by value, so that a snapshot written before a key was added (its
+  // TOML without the key, which then has its default) still loads.
+  void config(const TaskConfig& c) {
+    std::string got;
+    const bool a = apply;
+    apply = true;
+    vec(got, false);
+    apply = a;
+    bool ok = false;
+    try {
+      ok = parse_task_config(got, "snapshot") == c;
+    } catch (const ConfigError&) {
+    }
+    if (!ok) bad("snapshot has another task config");
+  }
 };
 
 }  // namespace
@@ -103,7 +122,7 @@ void DockingEnv::serialize(Archive& ar) {
   ar.pod(magic);
   if (magic != kMagic) bad("not a DockingEnv snapshot");
   ar.same(std::to_string(n_) + "x" + std::to_string(obs_dim_), "size");
-  ar.same(to_toml(cfg_), "task config");
+  ar.config(cfg_);
   ar.pod(seed_);
   for (auto& a : state_.eta) ar.vec(a);
   for (auto& a : state_.nu) ar.vec(a);
@@ -136,6 +155,18 @@ void DockingEnv::serialize(Archive& ar) {
   ar.vec(final_state_);
   ar.vec(final_command_);
   ar.pod(counters_);
+  // The features' own state, only where the config has them on (so that the snapshots of the
+  // thesis's cases keep their layout).
+  if (collision_ != CollisionMode::off) {
+    ar.vec(in_collision_);
+    ar.vec(coll_);
+    ar.vec(final_coll_);
+  }
+  if (varying_current_) {
+    ar.vec(Vc0_);
+    ar.vec(beta0_);
+    ar.vec(current_key_);
+  }
 }
 
 std::string DockingEnv::save_state() const {
@@ -166,7 +197,12 @@ std::string DockingEnv::snapshot_problem() const {
       return "episode step " + std::to_string(steps_[i]) + " of env " + std::to_string(i) + " outside [0, " +
              std::to_string(ms) + "]";
     if (terminated_[i] > 1 || truncated_[i] > 1) return "a terminated/truncated flag other than 0 or 1";
-    if (outcome_[i] > static_cast<std::uint8_t>(Outcome::diverged)) return "an unknown outcome code";
+    if (outcome_[i] > static_cast<std::uint8_t>(kLastOutcome)) return "an unknown outcome code";
+    if (in_collision_[i] > 1) return "a collision flag other than 0 or 1";
+    if (!std::isfinite(Vc0_[i]) || !std::isfinite(beta0_[i])) return "a non-finite current draw";
+    // The varying current's draw and direction, as set_fixed_init() takes them (float angle wrapping).
+    if (varying_current_ && (std::fabs(beta0_[i]) > 1e5f || std::fabs(beta_[i]) > 1e5f || std::fabs(Vc0_[i]) > 1e5f))
+      return "a current draw or direction beyond 1e5";
     if (!std::isfinite(ret_[i])) return "a non-finite episode return";
     for (int k = 0; k < 2; ++k)
       if (!std::isfinite(a_cur_[k][i]) || !std::isfinite(a_prev_[k][i])) return "a non-finite previous action";
@@ -186,8 +222,15 @@ std::string DockingEnv::snapshot_problem() const {
     for (const EpisodeStats& e : *list) {
       if (list == &finished_ && (e.env < 0 || e.env >= n_)) return "a finished episode of an env out of range";
       if (e.episode < 0 || e.length < 0 || e.length > ms || !std::isfinite(e.ret) ||
-          e.outcome > static_cast<std::uint8_t>(Outcome::diverged))
+          e.outcome > static_cast<std::uint8_t>(kLastOutcome))
         return "an impossible finished-episode record";
+    }
+  }
+  for (const auto* list : {&coll_, &final_coll_}) {
+    for (const CollisionRecord& r : *list) {
+      if (r.count < 0 || r.step < -1 || r.step > ms || (r.count > 0) != (r.step >= 0) || !std::isfinite(r.speed) ||
+          r.speed < 0 || !std::isfinite(r.x) || !std::isfinite(r.y))
+        return "an impossible collision record";
     }
   }
   if (counters_.nonfinite_actions < 0 || counters_.clipped_actions < 0 || counters_.diverged < 0)

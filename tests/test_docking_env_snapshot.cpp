@@ -167,3 +167,82 @@ TEST(DockingEnvSnapshot, ImpossibleValuesAreRefused) {
   other.load_state(snap);
   EXPECT_EQ(other.save_state(), snap);
 }
+
+// The varying current's process (its draw and noise stream) and the collision records are part
+// of the snapshot: a restored env continues their trajectories and records bit-exactly.
+TEST(DockingEnvSnapshot, CarriesTheVaryingCurrentAndTheCollisionRecords) {
+  TaskConfig cfg;
+  cfg.sim.max_steps = 150;
+  cfg.current.model = CurrentModel::gauss_markov;
+  cfg.current.speed_sigma = 0.2;
+  cfg.current.speed_tau_s = 2.0;
+  cfg.dock.collision = CollisionMode::report;
+  cfg.init.x0_min = 2.0;  // near the dock, so that collisions happen in the test
+  cfg.init.x0_max = 3.0;
+  const int n = 64;
+  auto record = [&](DockingEnv& env, int k0, int steps) {
+    std::vector<float> r = run(env, k0, steps);
+    for (int i = 0; i < n; ++i) {
+      r.push_back(env.current_speed(i));
+      r.push_back(env.current_dir(i));
+      r.push_back(static_cast<float>(env.collisions(i).count));
+      r.push_back(env.collisions(i).speed);
+      r.push_back(static_cast<float>(env.final_collisions(i).count));
+    }
+    return r;
+  };
+  DockingEnv env(cfg, n, 6, 1);
+  record(env, 0, 100);
+  int with_collisions = 0;
+  for (int i = 0; i < n; ++i) with_collisions += env.collisions(i).count > 0 || env.final_collisions(i).count > 0;
+  EXPECT_GT(with_collisions, 0);
+  const std::string snap = env.save_state();
+  const std::vector<float> after = record(env, 100, 120);
+  DockingEnv other(cfg, n, 1, 2);
+  other.load_state(snap);
+  EXPECT_TRUE(same(after, record(other, 100, 120)));
+  // Without the features the snapshot has none of their arrays (the thesis cases' layout).
+  TaskConfig plain;
+  DockingEnv p(plain, n, 6, 1);
+  EXPECT_LT(p.save_state().size(), snap.size());
+}
+
+// A snapshot written before a config key existed (its config TOML without the key) loads into an
+// env whose config has that key at its default.
+TEST(DockingEnvSnapshot, ConfigWithoutNewerKeysStillLoads) {
+  TaskConfig cfg;
+  DockingEnv env(cfg, 16, 2, 1);
+  run(env, 0, 10);
+  const std::string snap = env.save_state();
+  // Layout: magic (8), size string (u64 length + text), config TOML (u64 length + text), rest.
+  std::size_t pos = 8;
+  std::uint64_t len = 0;
+  std::memcpy(&len, snap.data() + pos, 8);
+  pos += 8 + len;
+  std::memcpy(&len, snap.data() + pos, 8);
+  const std::string toml = snap.substr(pos + 8, len);
+  ASSERT_EQ(toml, to_toml(cfg));
+  std::string old;  // the TOML without this version's [dock] body and [current] process keys
+  for (std::size_t b = 0; b < toml.size();) {
+    const std::size_t e = toml.find('\n', b);
+    const std::string line = toml.substr(b, e - b + 1);
+    b = e + 1;
+    bool drop = false;
+    for (const char* k : {"collision =", "body_half_width", "body_depth", "model =", "speed_sigma", "speed_tau_s",
+                          "speed_limit", "dir_sigma_deg", "dir_tau_s"})
+      drop |= line.rfind(k, 0) == 0;
+    if (!drop) old += line;
+  }
+  ASSERT_LT(old.size(), toml.size());
+  const std::uint64_t old_len = old.size();
+  const std::string old_snap = snap.substr(0, pos) + std::string(reinterpret_cast<const char*>(&old_len), 8) + old +
+                               snap.substr(pos + 8 + len);
+  DockingEnv other(cfg, 16, 9, 1);
+  other.load_state(old_snap);
+  EXPECT_EQ(other.save_state(), snap);
+  // Another value of a key is still another config.
+  TaskConfig c2 = cfg;
+  c2.dock.collision = CollisionMode::fail;
+  DockingEnv third(c2, 16, 9, 1);
+  EXPECT_THROW(third.load_state(old_snap), std::invalid_argument);
+}

@@ -50,6 +50,15 @@ enum RewardTerm : int {
 };
 const char* reward_term_name(int term);
 
+// The collisions of one episode with the dock's body (dock.collision = "report" or "fail";
+// docs/docking-task.md §8): how many began (steps in collision after a step that was not), and the
+// step, speed over ground and true position of the first.
+struct CollisionRecord {
+  std::int32_t count = 0;
+  std::int32_t step = -1;          // control step of the first collision (-1: none)
+  float speed = 0, x = 0, y = 0;   // [m/s], [m], [m] at the first
+};
+
 class DockingEnv final : public VecEnv, public EnvSnapshot {
  public:
   // threads: OpenMP threads for step() (0 = all cores); a batch uses at most one thread per 128
@@ -93,6 +102,14 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   // state and commands of the new episode are already in state().
   const VesselState& final_state(int env) const { return final_state_[env]; }
   const std::array<float, 2>& final_command(int env) const { return final_command_[env]; }
+  // Collisions with the dock's body (dock.collision != "off", else always empty): of env i's
+  // running episode, and of the episode that ended in the last step (like final_state()).
+  const CollisionRecord& collisions(int env) const { return coll_[env]; }
+  const CollisionRecord& final_collisions(int env) const { return final_coll_[env]; }
+  // The current acting on env i now (true values; with current.model = "gauss-markov" they vary
+  // every step): speed [m/s] and the direction it flows towards [rad].
+  float current_speed(int env) const { return Vc_[env]; }
+  float current_dir(int env) const { return beta_[env]; }
   // Overwrite env i's true state mid-episode (tests and tools; e.g. to inject a fault). The next
   // step() continues from it; the current observation row is not rewritten.
   void set_true_state(int env, const VesselState& s);
@@ -126,7 +143,12 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   void sanitize_actions_block(int b, const float* actions, Scratch& s);
   // Phase 3 (§7, §8): errors, reward terms, returns and the provisional outcome of every lane on the
   // true state; flags the lanes that ended or lie near a success threshold. Nonzero if any did.
-  std::int32_t task_block(int b, Scratch& s);
+  template <bool Fail> std::int32_t task_block(int b, Scratch& s);
+  // Phase 3a (dock.collision != "off"): the hull against the dock's body (§8) in lanes, s.coll,
+  // and the episodes' collision records.
+  void collide_block(int b, Scratch& s);
+  // Phase 3b (current.model = "gauss-markov"): the current of the next step (§3), in lanes.
+  void current_block(int b);
   // Last phase: outcome, terminated and truncated of the block's envs.
   void publish_block(int b, const Scratch& s);
   void finish_block_scalar(int b, Scratch& s);  // near-boundary outcomes, episode ends, autoreset
@@ -161,7 +183,18 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   AlignedVector<float> e_d_prev_;
   AlignedVector<float> a_cur_[2], a_prev_[2];   // sanitised normalised actions
   AlignedVector<std::uint64_t> noise_key_;      // sensor-noise stream key of the current episode
-  AlignedVector<float> Vc_, beta_;              // the episode's current (observed with noise)
+  AlignedVector<float> Vc_, beta_;              // the current acting now (observed with noise)
+  // dock.collision != "off": whether the last step was in collision (per env, padded), the running
+  // and the last ended episode's records (per env). Sized 0 when off.
+  CollisionMode collision_ = CollisionMode::off;
+  AlignedVector<std::uint8_t> in_collision_;
+  std::vector<CollisionRecord> coll_, final_coll_;
+  // current.model = "gauss-markov": the episode's draw each process reverts to, the process-noise
+  // stream key (padded), and the step constants (phi_V, noise_V, phi_beta, noise_beta, limit).
+  bool varying_current_ = false;
+  AlignedVector<float> Vc0_, beta0_;
+  AlignedVector<std::uint64_t> current_key_;
+  float gm_[5] = {};
   AlignedVector<float> rn_table_, step_obs_table_;  // r_n and 2 n / n_max - 1 for n = 0..n_max
   std::vector<EpisodeInit> init_;
   std::vector<std::uint8_t> has_fixed_init_;

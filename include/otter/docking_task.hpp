@@ -31,8 +31,11 @@ struct EpisodeInit {
 };
 
 // How an episode ended (§8); DockingEnv reports it as EpisodeStats::outcome and outcome().
-enum class Outcome : std::uint8_t { running = 0, docked = 1, out_of_bounds = 2, step_limit = 3, diverged = 4 };
-const char* to_string(Outcome o);  // "running", "docked", "out_of_bounds", "step_limit", "diverged"
+// collision: the hull hit the dock's body (only with dock.collision = "fail"; §8).
+enum class Outcome : std::uint8_t { running = 0, docked = 1, out_of_bounds = 2, step_limit = 3, diverged = 4, collision = 5 };
+inline constexpr Outcome kLastOutcome = Outcome::collision;
+// "running", "docked", "out_of_bounds", "step_limit", "diverged", "collision"
+const char* to_string(Outcome o);
 
 }  // namespace otter
 
@@ -60,6 +63,11 @@ struct TaskConstants {
   bool u_only_approaching;
   // success
   double dock_e_d_max, dock_x_min, dock_u_min, dock_u_max, dock_e_psi_max;
+  // the dock's body and the hull's footprint (§8): collision mode, body half width and depth
+  // behind the face x = x_d [m], half length and half beam of the hull [m] (the Otter's L = 2 m,
+  // B = 1.08 m, otter-model.md §2; DockingEnv sets them from its model)
+  CollisionMode collision;
+  double body_half_width, body_depth, hull_half_L, hull_half_B;
   // observation
   bool measured_current;
   double inv_pos, inv_u, inv_v, inv_r, inv_e_d, inv_Vc, beta_center, inv_beta;
@@ -102,6 +110,11 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.dock_u_min = c.dock.u_min;
   t.dock_u_max = c.dock.u_max;
   t.dock_e_psi_max = deg2rad(c.dock.e_psi_max_deg);
+  t.collision = c.dock.collision;
+  t.body_half_width = c.dock.body_half_width;
+  t.body_depth = c.dock.body_depth;
+  t.hull_half_L = 1.0;
+  t.hull_half_B = 0.54;
   const ObsConfig& o = c.obs;
   t.measured_current = o.measured_current;
   t.inv_pos = 1.0 / o.pos_scale;
@@ -183,6 +196,31 @@ inline bool docked(const TaskConstants& t, const Errors& e, double u) {
 
 inline bool out_of_bounds(const TaskConstants& t, double x, double y) {
   return !(x >= t.x_min && x <= t.x_max && y >= t.y_min && y <= t.y_max);
+}
+
+// §8 the dock as a solid body. The body is the rectangle x_d - body_depth <= x <= x_d,
+// abs(y - y_d) <= body_half_width (its face is x = x_d); the hull's footprint is the rectangle of
+// 2 hull_half_L x 2 hull_half_B about (x, y), long side along psi. Contact: the two overlap (by
+// the separating-axis test on the four edge directions; touching edges do not count).
+inline bool hull_touches_dock(const TaskConstants& t, double x, double y, double psi) {
+  const double c = std::cos(psi), s = std::sin(psi), ac = std::abs(c), as = std::abs(s);
+  const double a = t.hull_half_L, b = t.hull_half_B, hd = 0.5 * t.body_depth, w = t.body_half_width;
+  const double dx = x - (t.x_d - hd), dy = y - t.y_d;  // hull centre - body centre
+  return std::abs(dx) < hd + a * ac + b * as && std::abs(dy) < w + a * as + b * ac &&
+         std::abs(dx * c + dy * s) < a + hd * ac + w * as && std::abs(dy * c - dx * s) < b + hd * as + w * ac;
+}
+// A contact is a berthing, not a collision, when it meets the acceptance conditions of §8 that
+// can hold at the moment of contact: docking speed (speed over ground sqrt(u^2 + v^2) <= u_max
+// and u >= u_min), heading (abs(e_psi) <= e_psi_max), the centre in front of the face
+// (x~ >= x_min) and within the acceptance region's width (abs(y~) <= e_d_max). (e_d <= e_d_max
+// itself is not required: a hull 1 m from its centre to its bow touches the face before e_d
+// reaches 1 m unless it comes in straight.) Contact otherwise is a collision.
+inline bool collision(const TaskConstants& t, const Errors& e, double psi, double u, double v) {
+  if (!hull_touches_dock(t, e.x_t + t.x_d, e.y_t + t.y_d, psi)) return false;
+  const bool berth = std::sqrt(u * u + v * v) <= t.dock_u_max && u >= t.dock_u_min &&
+                     std::abs(e.e_psi) <= t.dock_e_psi_max && e.x_t >= t.dock_x_min &&
+                     std::abs(e.y_t) <= t.dock_e_d_max;
+  return !berth;
 }
 
 // Reward terms of §7 and the project's speed limit r_over, each as it enters the sum:
@@ -298,6 +336,9 @@ struct TaskConstantsF {
   float dock_e_d_max, dock_x_min, dock_u_lo, dock_u_hi, dock_e_psi_max;
   // Observation.
   float inv_pos, inv_u, inv_v, inv_r, inv_e_d, inv_Vc, beta_center, inv_beta, inv_pi;
+  // The dock's body and the hull (collision_f): body centre x, half depth, half width; hull half
+  // length and beam; the berthing speed limit squared.
+  float body_cx, body_hd, body_w, hull_a, hull_b, dock_U2_max;
 
   static TaskConstantsF from(const TaskConstants& t) {
     TaskConstantsF f{};
@@ -344,6 +385,12 @@ struct TaskConstantsF {
     f.beta_center = F(t.beta_center);
     f.inv_beta = F(t.inv_beta);
     f.inv_pi = F(1.0 / kPi);
+    f.body_cx = F(t.x_d - 0.5 * t.body_depth);
+    f.body_hd = F(0.5 * t.body_depth);
+    f.body_w = F(t.body_half_width);
+    f.hull_a = F(t.hull_half_L);
+    f.hull_b = F(t.hull_half_B);
+    f.dock_U2_max = F(t.dock_u_max * t.dock_u_max);
     return f;
   }
 };
@@ -421,6 +468,25 @@ inline RewardF shaping_f(const TaskConstantsF& t, float e_d2, float e_d, float e
   const float excess = (lt(u, 0.0f) ? -u : u) - t.u_over;
   rw.over = gt(excess, 0.0f) ? t.C_over * excess : 0.0f;
   return rw;
+}
+
+// task::collision() in float lanes (1 = collision), from the state components and sin/cos of psi.
+// Decided in float on the float state (no double fall-back: a contact a float rounding away from
+// the edge of the body has no threshold the task pays differently on either side of, as docking
+// does).
+inline std::int32_t collision_f(const TaskConstantsF& t, float x, float y, float sp, float cp, float u, float v,
+                                float x_t, float y_t, float e_psi) {
+  using namespace simd;
+  auto fabs_ = [](float q) { return lt(q, 0.0f) ? -q : q; };
+  const float ac = fabs_(cp), as = fabs_(sp);
+  const float dx = x - t.body_cx, dy = y - t.y_d;
+  const bool touch = lt(fabs_(dx), t.body_hd + t.hull_a * ac + t.hull_b * as) &
+                     lt(fabs_(dy), t.body_w + t.hull_a * as + t.hull_b * ac) &
+                     lt(fabs_(dx * cp + dy * sp), t.hull_a + t.body_hd * ac + t.body_w * as) &
+                     lt(fabs_(dy * cp - dx * sp), t.hull_b + t.body_hd * as + t.body_w * ac);
+  const bool berth = le(u * u + v * v, t.dock_U2_max) & ge(u, t.dock_u_lo) & le(fabs_(e_psi), t.dock_e_psi_max) &
+                     ge(x_t, t.dock_x_min) & le(fabs_(y_t), t.dock_e_d_max);
+  return (touch & !berth) ? 1 : 0;
 }
 
 // Reward::total() in float, same order.

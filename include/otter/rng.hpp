@@ -17,6 +17,7 @@ enum Purpose : std::uint64_t {
   kInit = 1,        // initial state and current of an episode
   kSensor = 2,      // measurement noise
   kPolicy = 3,      // random actions (tools)
+  kCurrent = 4,     // the varying current's process noise (current.model = "gauss-markov")
   kUser = 100,      // first value free for callers
 };
 
