@@ -167,6 +167,7 @@ std::string run_evaluation(otter::rl::EvalSetup& setup, const std::string& suite
   if (episodes > 0) so.episodes = episodes;
   const otter::eval::Suite suite = otter::eval::make_suite(suite_name, so, task);
   otter::eval::check_suite(suite, task);
+  setup.info.config_toml = otter::to_toml(otter::eval::suite_task_config(suite, task));
   otter::eval::RunOptions ro;
   ro.seed = seed;
   ro.threads = threads;
@@ -274,7 +275,7 @@ PYBIND11_MODULE(_core, m) {
 
   std::vector<std::string> terms, outcomes;
   for (int k = 0; k < otter::kNumRewardTerms; ++k) terms.emplace_back(otter::reward_term_name(k));
-  for (int k = 0; k <= static_cast<int>(otter::Outcome::diverged); ++k)
+  for (int k = 0; k <= static_cast<int>(otter::kLastOutcome); ++k)
     outcomes.emplace_back(otter::to_string(static_cast<otter::Outcome>(k)));
   m.attr("REWARD_TERMS") = terms;
   m.attr("OUTCOMES") = outcomes;

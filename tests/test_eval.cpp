@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -390,6 +391,43 @@ TEST(EvalSuites, CurrentGridHas270Episodes) {
   EXPECT_THROW(make_suite("current-grid", o, TaskConfig{}), EvalError);
 }
 
+// varying-current: the grid's 270 episodes, run under the Gauss-Markov current of the config's
+// [current] keys (their documented defaults unless changed).
+TEST(EvalSuites, VaryingCurrentIsTheGridUnderAVaryingCurrent) {
+  const TaskConfig cfg;  // case 3 defaults: constant current
+  const Suite grid = make_suite("current-grid", SuiteOptions{}, cfg);
+  const Suite vary = make_suite("varying-current", SuiteOptions{}, cfg);
+  ASSERT_EQ(vary.episodes.size(), 270u);
+  for (std::size_t i = 0; i < grid.episodes.size(); ++i) {
+    EXPECT_EQ(vary.episodes[i].init.x0, grid.episodes[i].init.x0);
+    EXPECT_EQ(vary.episodes[i].init.u0, grid.episodes[i].init.u0);
+    EXPECT_EQ(vary.episodes[i].init.V_c, grid.episodes[i].init.V_c);
+    EXPECT_EQ(vary.episodes[i].group, grid.episodes[i].group);
+  }
+  EXPECT_FALSE(grid.varying_current);
+  EXPECT_TRUE(vary.varying_current);
+  EXPECT_EQ(suite_task_config(grid, cfg), cfg);
+  const TaskConfig vc = suite_task_config(vary, cfg);
+  EXPECT_EQ(vc.current.model, CurrentModel::gauss_markov);
+  EXPECT_EQ(vc.current.speed_sigma, 0.1);
+  EXPECT_EQ(vc.current.dir_sigma_deg, 15.0);
+  EXPECT_NE(vary.description.find("speed sigma 0.1 m/s, tau 20 s"), std::string::npos) << vary.description;
+  // The strengths are the config's: a --set changes them.
+  RunConfig rc;
+  apply_override(rc, "current.speed_sigma=0.2");
+  EXPECT_EQ(suite_task_config(vary, rc.task).current.speed_sigma, 0.2);
+  // A config without a current (case 1) still gets one (the grid's currents, varying).
+  TaskConfig c1 = cfg;
+  c1.current.enabled = false;
+  EXPECT_TRUE(suite_task_config(vary, c1).current.enabled);
+  SuiteOptions o;
+  o.current_speed = 0.1;
+  o.current_dir_deg = 180;
+  EXPECT_THROW(make_suite("varying-current", o, cfg), EvalError);
+  const std::vector<std::string> names = suite_names();
+  EXPECT_NE(std::find(names.begin(), names.end(), "varying-current"), names.end());
+}
+
 TEST(EvalSuites, RandomFollowsTheTrainingDistribution) {
   SuiteOptions o;
   o.episodes = 400;
@@ -491,7 +529,12 @@ TEST(EvalRun, ScriptedBaselineDocksThesis71AndWritesTheFiles) {
   const nlohmann::json js = nlohmann::json::parse(slurp(dir / "summary.json"));
   EXPECT_EQ(js["suite"], "thesis-7.1");
   EXPECT_EQ(js["success_rate"], 1.0) << js;
-  EXPECT_EQ(js["outcomes"], nlohmann::json::parse(R"({"docked": 5, "out_of_bounds": 0, "step_limit": 0, "diverged": 0})"));
+  EXPECT_EQ(js["outcomes"],
+            nlohmann::json::parse(R"({"docked": 5, "out_of_bounds": 0, "step_limit": 0, "diverged": 0, "collision": 0})"));
+  // The slow scripted approach berths without a collision with the dock's body.
+  EXPECT_EQ(js["collisions"]["episodes"], 0) << js["collisions"];
+  EXPECT_EQ(js["collisions"]["events"], 0);
+  EXPECT_TRUE(js["collisions"]["max_speed_at_contact"].is_null());
   EXPECT_NEAR(js["success_wilson95"][0].get<double>(), 0.5655, 1e-4) << js;  // 5/5: [0.5655, 1]
   EXPECT_EQ(js["success_wilson95"][1], 1.0);
   EXPECT_EQ(js["config_toml"], info.config_toml);  // quotes and newlines survive the round trip
@@ -520,6 +563,8 @@ TEST(EvalRun, ScriptedBaselineDocksThesis71AndWritesTheFiles) {
     EXPECT_NEAR(std::stod(rw[col("final_e_d")]), r.episodes[k].final_e_d, 1e-5);
     EXPECT_LE(std::stod(rw[col("final_abs_e_psi_deg")]), 45.0);
     EXPECT_FALSE(rw[col("time_to_dock")].empty());
+    EXPECT_EQ(rw[col("collisions")], "0");
+    EXPECT_TRUE(rw[col("collision_speed")].empty());
   }
   for (int k = 0; k < 5; ++k) {
     const auto tr = read_csv(dir / "trajectories" / trajectory_filename(k));
@@ -574,6 +619,89 @@ TEST(EvalRun, ScriptedBaselineOnTheCurrentGrid) {
   ScriptedPolicy blind(cfg);
   const Summary b = summarize(grid, run_suite(cfg, grid, blind, ro).episodes);
   EXPECT_LT(b.docked, s.docked);
+}
+
+TEST(EvalRun, VaryingCurrentChangesTheRunsAndRepeats) {
+  TaskConfig cfg;
+  Suite grid = make_suite("current-grid", SuiteOptions{}, cfg);
+  Suite vary = make_suite("varying-current", SuiteOptions{}, cfg);
+  // The 0.5 m/s cells only (45 episodes), to keep the test short.
+  auto strong = [](Suite s) {
+    std::vector<Scenario> keep;
+    for (const Scenario& e : s.episodes)
+      if (e.init.V_c == 0.5) keep.push_back(e);
+    s.episodes = keep;
+    return s;
+  };
+  grid = strong(grid);
+  vary = strong(vary);
+  ASSERT_EQ(vary.episodes.size(), 45u);
+  ScriptedPolicy pol(cfg);
+  RunOptions ro;
+  ro.keep_trajectories = false;
+  const RunResult g = run_suite(cfg, grid, pol, ro), v1 = run_suite(cfg, vary, pol, ro);
+  ro.threads = 2;
+  const RunResult v2 = run_suite(cfg, vary, pol, ro);
+  int differ = 0;
+  for (std::size_t i = 0; i < g.episodes.size(); ++i) {
+    differ += g.episodes[i].steps != v1.episodes[i].steps || g.episodes[i].final_x != v1.episodes[i].final_x;
+    EXPECT_EQ(v1.episodes[i].steps, v2.episodes[i].steps);
+    EXPECT_EQ(v1.episodes[i].final_x, v2.episodes[i].final_x);
+    EXPECT_EQ(v1.episodes[i].outcome, v2.episodes[i].outcome);
+  }
+  EXPECT_GT(differ, 40);
+}
+
+// Collisions are reported in every evaluation, ended by them or not: a policy at full ahead into
+// the dock hits it at speed; with dock.collision = "fail" the collision ends the episode.
+TEST(EvalRun, CollisionsAreReportedAndFailWithFail) {
+  struct FullAhead : Policy {
+    std::string name() const override { return "full-ahead"; }
+    void act(const float*, int n, float* a, const std::uint64_t*) override {
+      for (int i = 0; i < 2 * n; ++i) a[i] = 1.f;
+    }
+  } pol;
+  const Suite s = parse_scenarios_csv(
+      "x0,y0,psi0_deg,u0,current_speed,current_dir_deg\n4,0,180,1,0,180\n4,0.5,175,1,0,180\n9,4.5,90,1,0,180\n");
+  TaskConfig cfg;
+  ASSERT_EQ(cfg.dock.collision, CollisionMode::off);
+  const RunResult r = run_suite(cfg, s, pol, RunOptions{});
+  for (int k = 0; k < 2; ++k) {
+    EXPECT_EQ(r.episodes[k].outcome, Outcome::out_of_bounds) << k;  // through the dock, out of the area
+    EXPECT_EQ(r.episodes[k].collisions, 1) << k;
+    EXPECT_GT(r.episodes[k].collision_speed, 1.0) << k;
+    EXPECT_NEAR(r.episodes[k].collision_x, 1.0, 0.15) << k;
+    EXPECT_GT(r.episodes[k].collision_t, 0.5) << k;
+  }
+  EXPECT_EQ(r.episodes[2].collisions, 0);  // east, away from the dock
+  EXPECT_TRUE(std::isnan(r.episodes[2].collision_speed));
+  const Summary sum = summarize(s, r.episodes);
+  EXPECT_EQ(sum.collided, 2);
+  EXPECT_EQ(sum.collision_events, 2);
+  EXPECT_EQ(sum.collision_speed.n, 2);
+  EXPECT_EQ(sum.collision, 0);
+  const fs::path dir = temp_dir("collisions");
+  RunInfo info;
+  info.config_toml = to_toml(cfg);
+  write_outputs(dir.string(), info, s, r);
+  const nlohmann::json js = nlohmann::json::parse(slurp(dir / "summary.json"));
+  EXPECT_EQ(js["collisions"]["episodes"], 2) << js["collisions"];
+  EXPECT_EQ(js["collisions"]["speed_at_contact"]["n"], 2);
+  EXPECT_GT(js["collisions"]["max_speed_at_contact"].get<double>(), 1.0);
+  const auto rows = read_csv(dir / "episodes.csv");
+  ASSERT_EQ(rows.size(), 4u);
+  EXPECT_EQ(rows[0][rows[0].size() - 5], "collisions");
+  EXPECT_EQ(rows[1][rows[0].size() - 5], "1");
+  fs::remove_all(dir);
+
+  cfg.dock.collision = CollisionMode::fail;
+  const RunResult f = run_suite(cfg, s, pol, RunOptions{});
+  for (int k = 0; k < 2; ++k) {
+    EXPECT_EQ(f.episodes[k].outcome, Outcome::collision) << k;
+    EXPECT_EQ(f.episodes[k].collision_t, r.episodes[k].collision_t) << k;
+    EXPECT_EQ(f.episodes[k].steps * cfg.sim.h, f.episodes[k].collision_t) << k;
+  }
+  EXPECT_EQ(summarize(s, f.episodes).collision, 2);
 }
 
 TEST(EvalRun, PolicyWithTheWrongObservationSizeIsAnError) {

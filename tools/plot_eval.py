@@ -14,6 +14,9 @@ and writes PNGs into DIR/plots/:
 * success_heatmap.png     success rate over current speed x direction (current grid)
 * starts.png              start positions (and currents) coloured by outcome (random suite)
 
+Collisions with the dock's body (episodes.csv's collision_x, collision_y: the first of each episode)
+are red stars on every path plot.
+
 Per-group figures are made when a suite has at most 8 groups. Needs matplotlib and numpy (Debian:
 python3-matplotlib); exits with status 3 if they are missing, so that otter_eval can warn.
 """
@@ -41,13 +44,16 @@ OUTCOME_COLOURS = {
     "out_of_bounds": "#d62728",
     "step_limit": "#ff9f1c",
     "diverged": "#7b2cbf",
+    "collision": "#8c564b",
 }
 OUTCOME_LABELS = {
     "docked": "docked",
     "out_of_bounds": "out of bounds",
     "step_limit": "step limit",
     "diverged": "diverged",
+    "collision": "collision",
 }
+COLLISION_MARKER = dict(marker="*", ls="", ms=11, mfc="#e00000", mec="black", mew=0.6)
 MAX_PER_EPISODE_COLOURS = 12
 MAX_GROUP_FIGURES = 8
 
@@ -130,7 +136,9 @@ def parse_world(toml_text):
                 "y_max": world["y_max"], "x_d": world["x_d"], "y_d": world["y_d"],
                 "e_d_max": dock["e_d_max"], "dock_x_min": dock["x_min"], "e_psi_max_deg": dock["e_psi_max_deg"],
                 "u_max": dock["u_max"], "e_d_near": reward["e_d_near"], "u_d_far": reward["u_d_far"],
-                "u_d_near": reward["u_d_near"]}
+                "u_d_near": reward["u_d_near"],
+                # the dock's body (outputs of versions before it had keys: the same defaults)
+                "body_half_width": dock.get("body_half_width", 1.6), "body_depth": dock.get("body_depth", 2.0)}
     except KeyError as e:
         raise SystemExit(f"plot_eval.py: summary.json's config_toml has no key {e}: not an otter_eval output?")
 
@@ -164,9 +172,10 @@ def draw_scene(ax, w, current=None, compact=False):
     xd, yd = w["x_d"], w["y_d"]
     ax.add_patch(Rectangle((ymin, xmin), ymax - ymin, xmax - xmin, fill=False, ls="--", lw=1.1,
                            ec="#555555", zorder=1))
-    # Water beyond the dock line is the quay: shade the part of the area south of the dock.
-    ax.add_patch(Rectangle((yd - 1.6, xd - 0.55), 3.2, 0.55, fc="#8d8d8d", ec="#444444", lw=0.8, zorder=2))
-    ax.plot([yd - 1.6, yd + 1.6], [xd, xd], color="#222222", lw=2.2, zorder=3, solid_capstyle="butt")
+    # The dock's solid body (dock.body_half_width, dock.body_depth) behind its face x = x_d.
+    bw, bd = w["body_half_width"], w["body_depth"]
+    ax.add_patch(Rectangle((yd - bw, xd - bd), 2 * bw, bd, fc="#8d8d8d", ec="#444444", lw=0.8, zorder=2))
+    ax.plot([yd - bw, yd + bw], [xd, xd], color="#222222", lw=2.2, zorder=3, solid_capstyle="butt")
     r = w["e_d_max"]
     ax.add_patch(Wedge((yd, xd + w["dock_x_min"]), r, 0, 180, fc="#2a9d3f", alpha=0.22, ec="#2a9d3f",
                        lw=1.0, zorder=2))
@@ -174,7 +183,7 @@ def draw_scene(ax, w, current=None, compact=False):
     ax.plot(yd + w["e_d_near"] * np.sin(t), xd + w["e_d_near"] * np.cos(t), ":", color="#777777", lw=0.9,
             zorder=1)
     if not compact:
-        ax.annotate("dock", (yd + 1.7, xd - 0.3), fontsize=8, color="#333333", va="center")
+        ax.annotate("dock", (yd + bw + 0.1, xd - 0.3), fontsize=8, color="#333333", va="center")
         ax.annotate("acceptance\n$e_d \\leq %g$ m, $x \\geq %g$" % (r, w["dock_x_min"]), (yd - 3.25, xd + 0.05),
                     fontsize=7, color="#1d6e2c", va="bottom", ha="center")
         ax.annotate("$e_d = %g$ m" % w["e_d_near"], (yd + 2.15, xd + 2.25), fontsize=7, color="#666666")
@@ -191,6 +200,24 @@ def draw_scene(ax, w, current=None, compact=False):
     ax.set_xlim(ymin - 0.5, ymax + 0.5)
     ax.set_ylim(xmin - 0.7, xmax + 0.5)
     ax.set_aspect("equal")
+
+
+def collided(e):
+    return int(e.get("collisions") or 0) > 0
+
+
+def draw_collisions(ax, eps, ms=11):
+    """A red star where each episode first hit the dock's body; True if any."""
+    hits = [e for e in eps if collided(e)]
+    if hits:
+        ax.plot([to_float(e["collision_y"]) for e in hits], [to_float(e["collision_x"]) for e in hits],
+                zorder=7, **dict(COLLISION_MARKER, ms=ms))
+    return bool(hits)
+
+
+def collision_handle(eps):
+    k = sum(collided(e) for e in eps)
+    return Line2D([0], [0], **COLLISION_MARKER, label=f"collision with the dock ({k})")
 
 
 def draw_heading_glyph(ax, y, x, psi_deg, colour, size=0.35):
@@ -254,6 +281,7 @@ def fig_ned(run, group, eps, path):
                 ax.plot(fy, fx, "X", ms=7, mfc=c, mec="black", mew=0.5, zorder=6)
         else:
             ax.plot(t["y"][0], t["x"][0], ".", color=c, ms=3, zorder=5)
+    any_hit = draw_collisions(ax, eps)
     ax.set_xlabel("East y [m]")
     ax.set_ylabel("North x [m]")
     ax.set_title(title_for(run, group, eps))
@@ -264,6 +292,8 @@ def fig_ned(run, group, eps, path):
         handles += extra
     else:
         handles = outcome_legend_handles(eps)
+    if any_hit:
+        handles.append(collision_handle(eps))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), framealpha=0.9, handlelength=1.5,
               borderaxespad=0)
     fig.tight_layout()
@@ -429,6 +459,7 @@ def fig_ned_grid(run, path):
                     continue
                 c = OUTCOME_COLOURS.get(e["outcome"], "grey")
                 ax.plot(t["y"], t["x"], color=c, lw=0.7, alpha=0.85)
+            draw_collisions(ax, eps, ms=7)
             k = sum(e["outcome"] == "docked" for e in eps)
             ax.set_title(f"{v:.1f} m/s, {b:g}°: {k}/{len(eps)}", fontsize=8)
             ax.tick_params(labelsize=7)
@@ -438,7 +469,10 @@ def fig_ned_grid(run, path):
                 ax.set_ylabel("North x [m]", fontsize=8)
     fig.suptitle(f"{run.summary.get('suite', '')}: NED paths per current ($V_c$, $\\beta_c$), {run.policy_label()}",
                  fontsize=11)
-    fig.legend(handles=outcome_legend_handles(run.episodes), loc="upper right", ncol=4, fontsize=8,
+    handles = outcome_legend_handles(run.episodes)
+    if any(collided(e) for e in run.episodes):
+        handles.append(collision_handle(run.episodes))
+    fig.legend(handles=handles, loc="upper right", ncol=4, fontsize=8,
                bbox_to_anchor=(0.99, 0.995))
     fig.tight_layout(rect=(0, 0, 1, 0.975))
     fig.savefig(path)

@@ -102,6 +102,7 @@ int run(const Args& a, const std::string& command_line) {
       std::fprintf(stderr, "otter_eval: warning: --episodes applies to the random suite only; ignored\n");
   }
   eval::check_suite(suite, task);
+  info.config_toml = to_toml(eval::suite_task_config(suite, task));  // with the suite's condition
   bool has_current = false;
   for (const auto& e : suite.episodes) has_current |= e.init.V_c > 0;
   if (has_current && !task.obs.measured_current)
@@ -144,6 +145,10 @@ int run(const Args& a, const std::string& command_line) {
               "%.1f s\n",
               suite.name.c_str(), s.docked, s.episodes, 100 * s.success_rate, 100 * s.wilson.lo, 100 * s.wilson.hi,
               s.out_of_bounds, s.step_limit, s.diverged, r.wall_s);
+  std::printf("collisions with the dock: %d episode(s)%s", s.collided, s.collided ? "" : "\n");
+  if (s.collided)
+    std::printf(", %d in all, speed at contact median %.2f m/s, max %.2f m/s%s\n", s.collision_events,
+                s.collision_speed.median, s.max_collision_speed, s.collision ? " (ended as failures)" : "");
   if (s.groups.size() > 1 && s.groups.size() <= 12)
     for (const auto& g : s.groups) std::printf("  %-14s %d/%d docked\n", g.name.c_str(), g.docked, g.episodes);
   std::printf("wrote %s/{summary.json,episodes.csv%s}\n", a.out.c_str(), a.no_trajectories ? "" : ",trajectories/");

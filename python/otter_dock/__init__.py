@@ -36,7 +36,7 @@ __all__ = ["DockingVecEnv", "SB3VecEnv", "evaluate", "Box", "AutoresetMode", "RE
            "ConfigError", "CheckpointError", "EvalError", "default_config_dir"]
 
 REWARD_TERMS = tuple(_core.REWARD_TERMS)  # "r_ed", "r_ed_dot", ..., "terminal"
-OUTCOMES = tuple(_core.OUTCOMES)          # "running", "docked", "out_of_bounds", "step_limit", "diverged"
+OUTCOMES = tuple(_core.OUTCOMES)          # "running", "docked", "out_of_bounds", "step_limit", "diverged", "collision"
 ConfigError = _core.ConfigError           # subclasses of ValueError
 CheckpointError = _core.CheckpointError
 EvalError = _core.EvalError

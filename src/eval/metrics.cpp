@@ -71,14 +71,21 @@ Summary summarize(const Suite& suite, const std::vector<EpisodeMetrics>& m) {
   if (m.size() != suite.episodes.size()) throw std::invalid_argument("summarize: metrics and suite differ in size");
   Summary s;
   s.episodes = static_cast<int>(m.size());
-  std::vector<double> ed, x, u, epsi, ttd, dn, sat, umax, steps;
+  std::vector<double> ed, x, u, epsi, ttd, dn, sat, umax, steps, cspeed;
   for (const EpisodeMetrics& e : m) {
     switch (e.outcome) {
       case Outcome::docked: ++s.docked; break;
       case Outcome::out_of_bounds: ++s.out_of_bounds; break;
       case Outcome::step_limit: ++s.step_limit; break;
       case Outcome::diverged: ++s.diverged; break;
+      case Outcome::collision: ++s.collision; break;
       default: break;
+    }
+    if (e.collisions > 0) {
+      ++s.collided;
+      s.collision_events += e.collisions;
+      cspeed.push_back(e.collision_speed);
+      s.max_collision_speed = std::max(s.max_collision_speed, e.collision_speed);
     }
     ed.push_back(e.final_e_d);
     x.push_back(e.final_x);
@@ -101,6 +108,8 @@ Summary summarize(const Suite& suite, const std::vector<EpisodeMetrics>& m) {
   s.saturated_fraction = stat_of(sat);
   s.max_abs_u = stat_of(umax);
   s.steps = stat_of(steps);
+  s.collision_speed = stat_of(cspeed);
+  if (s.collided == 0) s.max_collision_speed = kNaN;
 
   std::map<std::string, std::size_t> index;
   for (std::size_t i = 0; i < m.size(); ++i) {
@@ -119,6 +128,7 @@ Summary summarize(const Suite& suite, const std::vector<EpisodeMetrics>& m) {
     if (std::isfinite(g.beta_c_deg) && std::abs(g.beta_c_deg - deg(sc.init.beta_c)) > 1e-9) g.beta_c_deg = kNaN;
     ++g.episodes;
     if (m[i].outcome == Outcome::docked) ++g.docked;
+    if (m[i].collisions > 0) ++g.collided;
   }
   for (GroupSummary& g : s.groups) {
     g.success_rate = static_cast<double>(g.docked) / g.episodes;

@@ -52,7 +52,8 @@ std::string trajectory_filename(int episode) {
 std::string episodes_csv(const Suite& suite, const std::vector<EpisodeMetrics>& m) {
   std::string o =
       "episode,group,start,x0,y0,psi0_deg,u0,current_speed,current_dir_deg,seed,outcome,steps,seconds,return,"
-      "final_e_d,final_x,final_y,final_u,final_abs_e_psi_deg,time_to_dock,mean_abs_dn_dt,saturated_fraction,max_abs_u\n";
+      "final_e_d,final_x,final_y,final_u,final_abs_e_psi_deg,time_to_dock,mean_abs_dn_dt,saturated_fraction,max_abs_u,"
+      "collisions,collision_t,collision_speed,collision_x,collision_y\n";
   for (std::size_t i = 0; i < m.size(); ++i) {
     const Scenario& s = suite.episodes[i];
     const EpisodeMetrics& e = m[i];
@@ -62,7 +63,9 @@ std::string episodes_csv(const Suite& suite, const std::vector<EpisodeMetrics>& 
          std::to_string(e.steps) + "," + num(e.seconds) + "," + num(e.ret, "%.8g") + "," +
          num(e.final_e_d, "%.6g") + "," + num(e.final_x, "%.6g") + "," + num(e.final_y, "%.6g") + "," +
          num(e.final_u, "%.6g") + "," + num(e.final_abs_e_psi_deg, "%.6g") + "," + num(e.time_to_dock) + "," +
-         num(e.mean_abs_dn_dt, "%.6g") + "," + num(e.saturated_fraction, "%.6g") + "," + num(e.max_abs_u, "%.6g") + "\n";
+         num(e.mean_abs_dn_dt, "%.6g") + "," + num(e.saturated_fraction, "%.6g") + "," + num(e.max_abs_u, "%.6g") + "," +
+         std::to_string(e.collisions) + "," + num(e.collision_t) + "," + num(e.collision_speed, "%.6g") + "," +
+         num(e.collision_x, "%.6g") + "," + num(e.collision_y, "%.6g") + "\n";
   }
   return o;
 }
@@ -95,7 +98,10 @@ std::string summary_json(const RunInfo& info, const Summary& s, const RunResult&
   j["success_rate"] = jnum(s.success_rate);
   j["success_wilson95"] = jinterval(s.wilson);
   j["outcomes"] = Json{{"docked", s.docked}, {"out_of_bounds", s.out_of_bounds}, {"step_limit", s.step_limit},
-                       {"diverged", s.diverged}};
+                       {"diverged", s.diverged}, {"collision", s.collision}};
+  // Collisions with the dock's body (§8), whether they ended the episode or not.
+  j["collisions"] = Json{{"episodes", s.collided}, {"events", s.collision_events},
+                         {"speed_at_contact", jstat(s.collision_speed)}, {"max_speed_at_contact", jnum(s.max_collision_speed)}};
   j["final_e_d"] = jstat(s.final_e_d);
   j["final_x"] = jstat(s.final_x);
   j["final_u"] = jstat(s.final_u);
@@ -109,7 +115,7 @@ std::string summary_json(const RunInfo& info, const Summary& s, const RunResult&
   for (const GroupSummary& g : s.groups)
     groups.push_back(Json{{"name", g.name}, {"current_speed", jnum(g.V_c)}, {"current_dir_deg", jnum(g.beta_c_deg)},
                           {"episodes", g.episodes}, {"docked", g.docked}, {"success_rate", jnum(g.success_rate)},
-                          {"success_wilson95", jinterval(g.wilson)}});
+                          {"success_wilson95", jinterval(g.wilson)}, {"collided", g.collided}});
   j["groups"] = std::move(groups);
   j["input_counters"] = Json{{"nonfinite_actions", r.counters.nonfinite_actions},
                              {"clipped_actions", r.counters.clipped_actions}, {"diverged", r.counters.diverged}};

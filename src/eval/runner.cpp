@@ -42,7 +42,11 @@ TrajRow make_row(const task::TaskConstants& tc, const VesselState& s, double t, 
 void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>& idx, std::uint64_t seed,
                Policy& policy, const RunOptions& opt, RunResult& res) {
   const int n = static_cast<int>(idx.size());
-  DockingEnv env(cfg, n, seed, opt.threads);
+  // Collisions with the dock's body are recorded in every evaluation: "off" becomes "report",
+  // which changes nothing else (no outcome, reward or observation depends on it).
+  TaskConfig run_cfg = cfg;
+  if (run_cfg.dock.collision == CollisionMode::off) run_cfg.dock.collision = CollisionMode::report;
+  DockingEnv env(run_cfg, n, seed, opt.threads);
   const int d = env.obs_dim();
   if (policy.obs_dim() >= 0 && policy.obs_dim() != d)
     throw EvalError("policy '" + policy.name() + "' expects " + std::to_string(policy.obs_dim()) +
@@ -102,6 +106,14 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
       EpisodeMetrics em = compute_metrics(traj[k], static_cast<Outcome>(oc[k]), h, kc.n_max, kc.n_min);
       em.ret = ret[k];
       em.seed = seed;
+      const CollisionRecord& cr = env.final_collisions(k);
+      em.collisions = cr.count;
+      if (cr.count > 0) {
+        em.collision_t = cr.step * h;
+        em.collision_speed = cr.speed;
+        em.collision_x = cr.x;
+        em.collision_y = cr.y;
+      }
       res.episodes[ep] = em;
       if (opt.on_episode) opt.on_episode(ep, traj[k], em);
       if (opt.keep_trajectories) res.trajectories[ep] = std::move(traj[k]);
@@ -116,7 +128,8 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
 
 }  // namespace
 
-RunResult run_suite(const TaskConfig& cfg, const Suite& suite, Policy& policy, const RunOptions& opt) {
+RunResult run_suite(const TaskConfig& task_cfg, const Suite& suite, Policy& policy, const RunOptions& opt) {
+  const TaskConfig cfg = suite_task_config(suite, task_cfg);
   check_suite(suite, cfg);
   const auto t0 = std::chrono::steady_clock::now();
   RunResult res;

@@ -51,7 +51,21 @@ Scenario t72_start(std::uint64_t seed, int start, double V, double beta_deg, con
 // ---- Suites ----------------------------------------------------------------------------------
 
 std::vector<std::string> suite_names() {
-  return {"thesis-7.1", "thesis-case2", "thesis-7.2", "current-grid", "random"};
+  return {"thesis-7.1", "thesis-case2", "thesis-7.2", "current-grid", "varying-current", "random"};
+}
+
+TaskConfig suite_task_config(const Suite& suite, const TaskConfig& cfg) {
+  TaskConfig c = cfg;
+  if (suite.varying_current) {
+    c.current.enabled = true;
+    c.current.model = CurrentModel::gauss_markov;
+  }
+  try {
+    validate(c);
+  } catch (const ConfigError& e) {
+    throw EvalError("suite '" + suite.name + "': " + e.what());
+  }
+  return c;
 }
 
 Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskConfig& cfg) {
@@ -104,10 +118,18 @@ Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskCon
     for (const Setting& st : settings)
       for (int k = 1; k <= 9; ++k)
         if (!st.odd_only || k % 2 == 1) s.episodes.push_back(t72_start(opt.seed, k, st.V, st.B, current_group(st.V, st.B)));
-  } else if (name == "current-grid") {
-    if (given) throw EvalError("current-grid sets its own currents; drop --current-speed/--current-dir-deg");
+  } else if (name == "current-grid" || name == "varying-current") {
+    if (given) throw EvalError(name + " sets its own currents; drop --current-speed/--current-dir-deg");
     s.description = "Current grid: V_c in {0, 0.1, ..., 0.5} x beta_c in {120, 150, 180, 210, 240} x the nine "
                     "starts of table 7.2";
+    if (name == "varying-current") {
+      const CurrentConfig& c = cfg.current;
+      s.varying_current = true;
+      s.description += ", each current varying from there as a Gauss-Markov process (speed sigma " +
+                       fmt("%g", c.speed_sigma) + " m/s, tau " + fmt("%g", c.speed_tau_s) + " s, limit " +
+                       fmt("%g", c.speed_limit) + " m/s; direction sigma " + fmt("%g", c.dir_sigma_deg) +
+                       " deg, tau " + fmt("%g", c.dir_tau_s) + " s)";
+    }
     for (int iv = 0; iv <= 5; ++iv)
       for (int ib = 0; ib < 5; ++ib) {
         const double Vg = iv / 10.0, Bg = 120.0 + 30.0 * ib;

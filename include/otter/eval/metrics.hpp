@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -31,6 +32,14 @@ struct EpisodeMetrics {
   double mean_abs_dn_dt = 0;               // [rad/s^2], NaN if steps < 2
   double saturated_fraction = 0;           // of steps 1..T
   double max_abs_u = 0;                    // [m/s] peak abs(surge) over rows 0..T
+  // Collisions with the dock's body (docs/docking-task.md §8; recorded in every evaluation, also
+  // when dock.collision = "off"): how many began, and the time [s], speed over ground [m/s] and
+  // position [m] of the first (NaN without one).
+  int collisions = 0;
+  double collision_t = std::numeric_limits<double>::quiet_NaN();
+  double collision_speed = std::numeric_limits<double>::quiet_NaN();
+  double collision_x = std::numeric_limits<double>::quiet_NaN();
+  double collision_y = std::numeric_limits<double>::quiet_NaN();
   std::uint64_t seed = 0;                  // env seed the episode ran with
 };
 
@@ -56,6 +65,7 @@ struct GroupSummary {
   std::string name;
   double V_c = 0, beta_c_deg = 0;   // the group's current if all its episodes share one, else NaN
   int episodes = 0, docked = 0;
+  int collided = 0;                 // episodes with a collision
   double success_rate = 0;
   Interval wilson{0, 1};
 };
@@ -63,6 +73,12 @@ struct GroupSummary {
 struct Summary {
   int episodes = 0;
   int docked = 0, out_of_bounds = 0, step_limit = 0, diverged = 0;
+  int collision = 0;                // episodes ended by a collision (dock.collision = "fail")
+  // Collisions with the dock's body, ended by one or not: episodes with at least one, how many
+  // began in all, and the speed over ground at the first of each such episode.
+  int collided = 0, collision_events = 0;
+  Stat collision_speed;
+  double max_collision_speed = 0;   // NaN without collisions
   double success_rate = 0;
   Interval wilson{0, 1};
   Stat final_e_d, final_x, final_u, final_abs_e_psi_deg;  // over all episodes

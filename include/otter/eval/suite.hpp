@@ -25,7 +25,14 @@ struct Suite {
   std::string name;                    // "thesis-7.1", ..., or "scenarios"
   std::string description;
   std::vector<Scenario> episodes;
+  // The condition the suite runs its episodes under, applied to the task config by
+  // suite_task_config(): varying-current switches current.model to "gauss-markov".
+  bool varying_current = false;
 };
+
+// The task config `suite` runs under: `cfg` with the suite's condition applied (validated; the
+// strengths of the condition are cfg's keys, so --set changes them).
+TaskConfig suite_task_config(const Suite& suite, const TaskConfig& cfg);
 
 struct SuiteOptions {
   std::optional<double> current_speed;    // [m/s]; thesis-7.2: run only this current setting
@@ -43,7 +50,9 @@ std::vector<std::string> suite_names();
 // The suites of docking-task.md §10. `cfg` supplies the training distribution of `random`.
 // thesis-7.1 and thesis-case2 have no current unless one is given; thesis-7.2 runs every current
 // setting of the thesis (46 episodes, groups per setting) unless both --current options are given;
-// current-grid ignores them. Throws EvalError for an unknown name or a half-given current.
+// current-grid ignores them; varying-current is current-grid's 270 episodes under the
+// Gauss-Markov current of cfg's [current] keys. Throws EvalError for an unknown name or a
+// half-given current.
 Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskConfig& cfg);
 
 // Scenario CSV: a header naming the columns x0,y0,psi0_deg,u0,current_speed,current_dir_deg (any
