@@ -6,6 +6,9 @@
 //   BM_EnvStepAoS  the same step written per vessel, one env at a time, scalar (aos_env.hpp): the
 //                  baseline the SoA path must beat. threads = 2 is a plain `omp parallel for` over
 //                  envs (and, as DockingEnv, one thread below 128 envs a thread).
+//   BM_EnvStepRealism  BM_EnvStep with the dock's body tested (dock.collision = "report") and the
+//                  Gauss-Markov current (current.model = "gauss-markov"), docs/docking-task.md
+//                  §3 and §8: what the two cost when they are on (off, BM_EnvStep, they cost nothing)
 //
 //   ./bench_env --benchmark_filter='N:4096/' --benchmark_repetitions=3
 //
@@ -27,9 +30,9 @@ constexpr std::uint64_t kSeed = 12345;
 
 // One env type's step at N envs x threads; Env(config, n, seed, threads) as DockingEnv.
 template <class Env>
-void step_env(benchmark::State& state) {
+void step_env(benchmark::State& state, const TaskConfig& cfg = bench::case3_config()) {
   const int n = static_cast<int>(state.range(0)), threads = static_cast<int>(state.range(1));
-  Env env(bench::case3_config(), n, kSeed, threads);
+  Env env(cfg, n, kSeed, threads);
   const auto pool = bench::action_pool(n, kPool, kSeed);
   std::int64_t it = 0, episodes = 0;
   for (auto _ : state) {
@@ -47,6 +50,12 @@ void step_env(benchmark::State& state) {
 
 void BM_EnvStep(benchmark::State& state) { step_env<DockingEnv>(state); }
 void BM_EnvStepAoS(benchmark::State& state) { step_env<bench::AosDockingEnv>(state); }
+void BM_EnvStepRealism(benchmark::State& state) {
+  TaskConfig cfg = bench::case3_config();
+  cfg.dock.collision = CollisionMode::report;
+  cfg.current.model = CurrentModel::gauss_markov;
+  step_env<DockingEnv>(state, cfg);
+}
 
 }  // namespace
 
@@ -58,5 +67,7 @@ BENCHMARK(BM_EnvStepAoS)
     ->ArgNames({"N", "threads"})
     ->ArgsProduct({{1, 64, 1024, 4096, 16384}, {1, 2}})
     ->UseRealTime();
+
+BENCHMARK(BM_EnvStepRealism)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 
 BENCHMARK_MAIN();
