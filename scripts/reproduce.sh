@@ -14,8 +14,8 @@
 # summaries, time to 95 %, learning curve, budget, resolved config) are recorded in
 # results/seeds/POLICY/seed_S, which the repository keeps; tools/seed_table.py prints mean and
 # worst success over the recorded seeds with Wilson intervals.
-# SHIP=best copies to models/POLICY.pt the final checkpoint of the seed, among those trained
-# under OUT, that docks the most validation episodes (ties: the lower seed); SHIP=S copies seed S's.
+# SHIP=best copies to models/POLICY.pt the final checkpoint of the recorded seed that docks the
+# most validation episodes (ties: the lower seed; kept if it is the shipped one); SHIP=S: seed S.
 # Environment: OUT (default runs/reproduce), BUILD_DIR (default build), THREADS (learner
 # workers, default 2: the recipe's; another count trains other bits), RECORD (default
 # results/seeds; empty: do not record).
@@ -107,12 +107,19 @@ for s in "${seeds[@]}"; do
   if [[ -n "$record" ]]; then /usr/bin/python3 tools/seed_table.py --record "$dir" "$record/$policy/seed_$s"; fi
 done
 if [[ "$ship" == best ]]; then
-  ship=$(/usr/bin/python3 tools/seed_table.py --best validation "$out/$policy")
+  # Over every recorded seed (also those whose run directory is gone, e.g. the shipped one's).
+  ship=$(/usr/bin/python3 tools/seed_table.py --best validation "${record:-$out}/$policy")
 fi
 if [[ -n "$ship" ]]; then
   ck="$out/$policy/seed_$ship/checkpoints/latest.pt"
-  [[ -f "$ck" ]] || { echo "reproduce.sh: no trained seed $ship in $out/$policy" >&2; exit 1; }
-  cp "$ck" "models/$policy.pt"
-  echo "shipped models/$policy.pt (seed $ship)"
+  if [[ -f "$ck" ]]; then
+    cp "$ck" "models/$policy.pt"
+    echo "shipped models/$policy.pt (seed $ship)"
+  elif [[ -n "$record" && -f "$record/$policy/seed_$ship/SOURCE" ]] && grep -q "^models/$policy.pt" "$record/$policy/seed_$ship/SOURCE"; then
+    echo "models/$policy.pt already is seed $ship ($record/$policy/seed_$ship/SOURCE); kept"
+  else
+    echo "reproduce.sh: no trained seed $ship in $out/$policy" >&2
+    exit 1
+  fi
 fi
 /usr/bin/python3 tools/seed_table.py "${record:-$out}/$policy"

@@ -5,9 +5,9 @@
 
 Each EVAL_DIR is an otter_eval --out directory (its summary.json is read). Prints one row per
 suite group: the thesis's result where it has one, ours (docked/episodes with the 95 % Wilson
-interval, median time to dock, median peak surge speed, mean |dn/dt|, saturated fraction) and the
-command that reproduces
-it. Standard library only.
+interval, median time to dock, median peak surge speed, mean |dn/dt|, saturated fraction, the
+episodes that hit the dock's solid body with the median speed at first contact) and the command
+that reproduces it. Standard library only.
 """
 import json
 import os
@@ -36,11 +36,23 @@ def fmt_num(x, f="{:.1f}"):
     return "—" if x is None else f.format(x)
 
 
+def collisions(s):
+    """Episodes with a collision with the dock's body, and the median speed at first contact
+    (docking-task.md §8; summaries older than the solid dock have none)."""
+    c = s.get("collisions")
+    if c is None:
+        return "—"
+    if c["episodes"] == 0:
+        return "0"
+    return f"{c['episodes']}, {c['speed_at_contact']['median']:.2f} m/s"
+
+
 def smoothness(s):
-    """Median time to dock, median peak abs(u) (older summaries have none), mean abs(dn/dt), saturated."""
+    """Median time to dock, median peak abs(u) (older summaries have none), mean abs(dn/dt),
+    saturated, collisions."""
     peak = s.get("max_abs_u", {}).get("median")
     return [fmt_num(s["time_to_dock_s"]["median"]), fmt_num(peak), fmt_num(s["mean_abs_dn_dt"]["mean"], "{:.0f}"),
-            pct(s["saturated_fraction"]["mean"])]
+            pct(s["saturated_fraction"]["mean"]), collisions(s)]
 
 
 def main(argv):
@@ -50,8 +62,9 @@ def main(argv):
         print(__doc__, file=sys.stderr)
         return 2
     print("| policy | suite | current | thesis | ours: docked | 95 % CI | median time to dock [s] | "
-          "peak abs(u) [m/s] | mean abs(dn/dt) [rad/s²] | saturated |" + (" command |" if show_cmd else ""))
-    print("|---|---|---|---|---|---|---|---|---|---|" + ("---|" if show_cmd else ""))
+          "peak abs(u) [m/s] | mean abs(dn/dt) [rad/s²] | saturated | hit the dock: episodes, "
+          "median speed at contact |" + (" command |" if show_cmd else ""))
+    print("|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if show_cmd else ""))
     for d in argv[1:]:
         with open(os.path.join(d, "summary.json")) as f:
             s = json.load(f)
@@ -74,7 +87,7 @@ def main(argv):
             if len(groups) == 1:
                 row += smoothness(s)
             else:
-                row += ["", "", "", ""]
+                row += ["", "", "", "", ""]
             cmd = s.get("command", "").split(" ", 1)
             cmd[0] = os.path.basename(cmd[0])
             if show_cmd:

@@ -256,7 +256,7 @@ TEST(EvalCheckpoint, ShippedPoliciesHoldTheirReportedResults) {
     int docked, episodes;
   };
   const Row rows[] = {
-      {"case1", "thesis-7.1", 5, 5},         {"case1", "random", 998, 1000},
+      {"case1", "thesis-7.1", 5, 5},         {"case1", "random", 1000, 1000},
       {"case2", "thesis-case2", 50, 50},     {"case2", "random", 1000, 1000},
       {"case3_dvl", "thesis-7.2", 46, 46},   {"case3_dvl", "current-grid", 270, 270},
       {"case3_dvl", "random", 999, 1000},    {"case3_unknown", "thesis-7.2", 46, 46},
