@@ -268,8 +268,8 @@ if(OTTER_BUILD_TESTS)
     if(name STREQUAL "test_aos_env")  # checks the benchmark's AoS baseline (bench/aos_env.hpp)
       target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/bench)
     endif()
-    if(name STREQUAL "test_dist")  # starts otter_train ranks
-      add_dependencies(${name} otter_train)
+    if(name STREQUAL "test_dist")  # starts otter_train ranks, checks their checkpoint with otter_ckpt
+      add_dependencies(${name} otter_train otter_ckpt)
     endif()
     if(name STREQUAL "test_otter_policy")
       target_link_libraries(${name} PRIVATE otter_policy)

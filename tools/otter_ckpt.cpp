@@ -4,6 +4,8 @@
 //   otter_ckpt CKPT...            one line per file: "<file> ok iteration <i> steps <n> digest <hex>"
 //   otter_ckpt --quiet CKPT...    nothing on success
 //
+// A data-parallel job's checkpoint (scripts/train_dist.sh) is checked rank by rank, each part as that
+// rank's --resume loads it; its line ends "(job of W ranks, ...)".
 // A file that does not load (checksum, archive, layout, config, seed or env snapshot) prints
 // "<file> UNLOADABLE: <why>" on stderr. Exit status: 0 every file loaded, 1 any did not, 2 usage.
 //
@@ -75,14 +77,42 @@ int main(int argc, char** argv) {
       if (it == d.end()) throw otter::rl::CheckpointError("checkpoint '" + path + "' has no meta.config_toml");
       otter::RunConfig cfg = otter::parse_run_config(otter::rl::tensor_to_bytes(it->second), path);
       cfg.train.threads = 1;  // one learner worker to load (the worker count is not in the checks)
-      // Exactly what --resume does: an env and a learner of the checkpoint's config, then the load
-      // (layout, seed, optimiser, normalisers and the env snapshot with its value checks).
-      otter::DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, 1);
-      otter::rl::Trainer tr(cfg, env);
-      if (!tr.load_state_dict(d, path)) throw otter::rl::CheckpointError("checkpoint '" + path + "' has no env snapshot");
+      // A data-parallel job's checkpoint (otter_rl/dist.hpp) holds rank 0's state and every other
+      // rank's env snapshot and running returns: check each rank's part as that rank loads it.
+      const auto ws = d.find("dist.world_size");
+      const std::int64_t ranks = ws == d.end() ? 1 : otter::rl::tensor_int(ws->second);
+      if (ranks < 1) throw otter::rl::CheckpointError("checkpoint '" + path + "': dist.world_size < 1");
+      long iteration = 0, steps = 0;
+      for (std::int64_t r = 0; r < ranks; ++r) {
+        otter::rl::TensorDict part;
+        for (const auto& [k, v] : d)
+          if (ranks == 1 || k.rfind("dist.", 0) != 0) part[k] = v;
+        const std::string source = ranks == 1 ? path : path + " (rank " + std::to_string(r) + " of " + std::to_string(ranks) + ")";
+        if (r > 0) {
+          const std::string key = "dist.rank_" + std::to_string(r);
+          auto pr = d.find(key);
+          if (pr == d.end()) throw otter::rl::CheckpointError("checkpoint '" + path + "' has no " + key);
+          const otter::rl::TensorDict own = otter::rl::decode_tensors(otter::rl::tensor_to_bytes(pr->second), source);
+          for (const char* k : {"env.state", "ret_rms.returns"}) {
+            auto o = own.find(k);
+            if (o == own.end()) throw otter::rl::CheckpointError("checkpoint '" + source + "': " + key + " has no " + k);
+            part[k] = o->second;
+          }
+        }
+        // Exactly what --resume does: an env and a learner of the checkpoint's config, then the
+        // load (layout, seed, optimiser, normalisers and the env snapshot with its value checks).
+        otter::DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, 1);
+        env.set_env_index_offset(static_cast<std::uint64_t>(r) * static_cast<std::uint64_t>(cfg.train.envs));
+        otter::rl::Trainer tr(cfg, env);
+        if (!tr.load_state_dict(part, source))
+          throw otter::rl::CheckpointError("checkpoint '" + source + "' has no env snapshot");
+        iteration = static_cast<long>(tr.iteration());
+        steps = static_cast<long>(tr.global_step());
+      }
       if (!quiet)
-        std::printf("%s ok iteration %ld steps %ld digest %016llx\n", path.c_str(), static_cast<long>(tr.iteration()),
-                    static_cast<long>(tr.global_step()), static_cast<unsigned long long>(digest(d)));
+        std::printf("%s ok iteration %ld steps %ld digest %016llx%s\n", path.c_str(), iteration, steps,
+                    static_cast<unsigned long long>(digest(d)),
+                    ranks > 1 ? (" (job of " + std::to_string(ranks) + " ranks, every rank's part loads)").c_str() : "");
     } catch (const std::exception& e) {
       std::fprintf(stderr, "%s UNLOADABLE: %s\n", path.c_str(), e.what());
       ++bad;

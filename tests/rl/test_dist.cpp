@@ -16,6 +16,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -433,6 +434,33 @@ TEST(DistCli, KilledRankStopsTheOtherAndTheJobResumes) {
   const TensorDict d = load_tensors((dir / "checkpoints" / "latest.pt").string());
   const std::int64_t at = tensor_int(d.at("progress.iteration"));
   EXPECT_GE(at, 2);
+  // otter_ckpt checks a job's checkpoint rank by rank (each part as that rank's --resume loads it)
+  // and names the rank whose part is damaged.
+  {
+    const std::string ckpt = std::string(OTTER_BUILD_DIR) + "/otter_ckpt";
+    auto run_ckpt = [&](const fs::path& f, int& status) {
+      const fs::path log = dir.string() + ".ckpt.log";
+      const int st = std::system((ckpt + " " + f.string() + " > " + log.string() + " 2>&1").c_str());
+      status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+      const std::string out = otter::test_util::slurp(log);
+      fs::remove(log);
+      return out;
+    };
+    int status = -1;
+    std::string out = run_ckpt(dir / "checkpoints" / "latest.pt", status);
+    EXPECT_EQ(status, 0) << out;
+    EXPECT_NE(out.find("ok iteration " + std::to_string(at)), std::string::npos) << out;
+    EXPECT_NE(out.find("job of 2 ranks"), std::string::npos) << out;
+    TensorDict damaged = d;
+    damaged["dist.rank_1"] = bytes_to_tensor("not an encoded dictionary");
+    const fs::path bad = dir.string() + ".damaged.pt";
+    save_tensors(bad.string(), damaged);
+    out = run_ckpt(bad, status);
+    EXPECT_EQ(status, 1) << out;
+    EXPECT_NE(out.find("UNLOADABLE"), std::string::npos) << out;
+    EXPECT_NE(out.find("rank 1 of 2"), std::string::npos) << out;
+    fs::remove(bad);
+  }
   const std::vector<std::string> resume{"--resume", dir.string(), "--total-steps", std::to_string(4096 * (at + 2)),
                                         "--threads", "1", "--dist-timeout", "20"};
   port = free_port();
