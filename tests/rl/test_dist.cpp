@@ -16,7 +16,6 @@
 
 #include <chrono>
 #include <cmath>
-#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -30,6 +29,7 @@
 #include "otter_rl/dist.hpp"
 #include "otter_rl/threads.hpp"
 #include "otter_rl/trainer.hpp"
+#include "process_util.hpp"
 #include "test_util.hpp"
 
 using namespace otter;
@@ -368,38 +368,17 @@ namespace {
 const std::string kExe = std::string(OTTER_BUILD_DIR) + "/otter_train";
 
 pid_t spawn_rank(int rank, int port, const std::vector<std::string>& args, const fs::path& log) {
-  pid_t pid = ::fork();
-  if (pid == 0) {
-    FILE* f = std::fopen(log.c_str(), "w");
-    if (f) ::dup2(::fileno(f), 2), ::dup2(::fileno(f), 1);
-    ::setenv("MASTER_ADDR", "127.0.0.1", 1);
-    ::setenv("MASTER_PORT", std::to_string(port).c_str(), 1);
-    ::setenv("WORLD_SIZE", "2", 1);
-    ::setenv("RANK", std::to_string(rank).c_str(), 1);
-    ::setenv("LOCAL_RANK", std::to_string(rank).c_str(), 1);
-    ::setenv("OMP_NUM_THREADS", "1", 1);
-    std::vector<char*> argv{const_cast<char*>(kExe.c_str())};
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    ::execv(kExe.c_str(), argv.data());
-    ::_exit(127);
-  }
-  return pid;
+  return otter::test_util::spawn_process(kExe, args, log,
+                                         {{"MASTER_ADDR", "127.0.0.1"},
+                                          {"MASTER_PORT", std::to_string(port)},
+                                          {"WORLD_SIZE", "2"},
+                                          {"RANK", std::to_string(rank)},
+                                          {"LOCAL_RANK", std::to_string(rank)},
+                                          {"OMP_NUM_THREADS", "1"}});
 }
 
-int wait_exit(pid_t pid) {
-  int st = 0;
-  ::waitpid(pid, &st, 0);
-  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
-
-int csv_rows(const fs::path& p) {
-  std::ifstream in(p);
-  std::string line;
-  int n = -1;
-  while (std::getline(in, line)) ++n;
-  return n;
-}
+using otter::test_util::csv_rows;
+using otter::test_util::wait_exit;
 
 }  // namespace
 
@@ -440,8 +419,7 @@ TEST(DistCli, KilledRankStopsTheOtherAndTheJobResumes) {
     const std::string ckpt = std::string(OTTER_BUILD_DIR) + "/otter_ckpt";
     auto run_ckpt = [&](const fs::path& f, int& status) {
       const fs::path log = dir.string() + ".ckpt.log";
-      const int st = std::system((ckpt + " " + f.string() + " > " + log.string() + " 2>&1").c_str());
-      status = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+      status = wait_exit(otter::test_util::spawn_process(ckpt, {f.string()}, log));
       const std::string out = otter::test_util::slurp(log);
       fs::remove(log);
       return out;

@@ -17,6 +17,7 @@
 #include "otter_rl/checkpoint.hpp"
 #include "otter_rl/eval_policy.hpp"
 #include "otter_rl/trainer.hpp"
+#include "process_util.hpp"
 #include "test_util.hpp"
 
 using namespace otter;
@@ -33,38 +34,16 @@ fs::path fresh_dir(const std::string& name) {
   return d;
 }
 
-// Start otter_train with args; stderr to `log`. Returns the pid.
-pid_t spawn(const std::vector<std::string>& args, const fs::path& log) {
-  pid_t pid = ::fork();
-  if (pid == 0) {
-    FILE* f = std::fopen(log.c_str(), "w");
-    if (f) ::dup2(::fileno(f), 2), ::dup2(::fileno(f), 1);
-    std::vector<char*> argv{const_cast<char*>(kExe.c_str())};
-    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-    argv.push_back(nullptr);
-    ::execv(kExe.c_str(), argv.data());
-    ::_exit(127);
-  }
-  return pid;
-}
+// Start otter_train with args; stdout and stderr to `log`. Returns the pid.
+pid_t spawn(const std::vector<std::string>& args, const fs::path& log) { return test_util::spawn_process(kExe, args, log); }
 
-int wait_exit(pid_t pid) {
-  int st = 0;
-  ::waitpid(pid, &st, 0);
-  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
-}
+using test_util::csv_rows;
+using test_util::wait_exit;
 
 int run(const std::vector<std::string>& args, const fs::path& log) { return wait_exit(spawn(args, log)); }
 
 using otter::test_util::slurp;
 
-int csv_rows(const fs::path& p) {
-  std::ifstream in(p);
-  std::string line;
-  int n = -1;  // header
-  while (std::getline(in, line)) ++n;
-  return n;
-}
 
 }  // namespace
 
