@@ -103,8 +103,11 @@ target_compile_options(otter_options INTERFACE -Wall -Wextra -Wno-unused-paramet
                        $<$<CXX_COMPILER_ID:Clang>:-Wno-bitwise-instead-of-logical> -ffp-contract=fast
                        -fno-trapping-math
                        $<$<BOOL:${OTTER_NATIVE}>:-march=native>)
-target_compile_definitions(otter_options INTERFACE OTTER_SHARED_DIR="${OTTER_SHARED_DIR}"
-                           OTTER_SOURCE_DIR="${CMAKE_CURRENT_SOURCE_DIR}")
+# The tree's paths (OTTER_SOURCE_DIR, OTTER_SHARED_DIR, OTTER_BUILD_DIR, OTTER_TEST_DATA_DIR) come from a
+# generated header, "otter_paths.hpp", not from -D flags: path-free compile lines let ccache share
+# objects between checkouts.
+configure_file(cmake/otter_paths.hpp.in ${CMAKE_BINARY_DIR}/generated/otter_paths.hpp @ONLY)
+target_include_directories(otter_options INTERFACE $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/generated>)
 
 # ---- Core simulation library (no LibTorch) ---------------------------------------------------
 file(GLOB OTTER_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp ${CMAKE_CURRENT_SOURCE_DIR}/src/eval/*.cpp)
@@ -288,8 +291,6 @@ if(OTTER_BUILD_TESTS)
     if(src MATCHES "/tests/rl/")
       target_link_libraries(${name} PRIVATE otter_rl)
     endif()
-    target_compile_definitions(${name} PRIVATE OTTER_BUILD_DIR="${CMAKE_BINARY_DIR}"
-                               OTTER_TEST_DATA_DIR="${OTTER_TEST_DATA_DIR}")
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
   endforeach()
   # The embedded library needs nothing but the C++17 standard library, without exceptions or RTTI.
