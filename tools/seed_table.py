@@ -63,6 +63,14 @@ def record(run, dst):
     if not glob.glob(os.path.join(run, "eval", "*", "summary.json")):
         print(f"seed_table.py: {run} has no eval/<suite>/summary.json", file=sys.stderr)
         return 1
+    # A new record replaces the old one whole (a rerun of a seed, or a run that replaces figures
+    # transcribed from a lost one), so no stale summary or transcribed.json is counted beside it.
+    # SOURCE stays: it says where the shipped model of that seed came from.
+    if os.path.isdir(dst):
+        for name in os.listdir(dst):
+            if name != "SOURCE":
+                path = os.path.join(dst, name)
+                shutil.rmtree(path) if os.path.isdir(path) else os.remove(path)
     os.makedirs(dst, exist_ok=True)
     for f in sorted(glob.glob(os.path.join(run, "eval", "*", "summary.json"))):
         d = os.path.join(dst, "eval", os.path.basename(os.path.dirname(f)))

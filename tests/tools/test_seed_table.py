@@ -102,3 +102,19 @@ def test_transcribed_figures_of_a_lost_run_are_marked_and_counted(tmp_path):
     assert "* seeds 2: figures of a run whose directory was lost" in out
     # seed 1: 60 s and 5.2 M env steps (its time_to_95.txt), seed 2: 4.2 min and 26 M (transcribed)
     assert "median 2.6 min over 2 seeds (1.0 min, 4.2 min); in env steps median 16 M (5 M, 26 M)" in out
+
+
+def test_a_rerun_replaces_the_old_record_whole_and_keeps_the_shipping_note(tmp_path):
+    root = tmp_path / "case3_dvl"
+    lost = root / "seed_2"
+    (lost / "eval" / "thesis-7.2").mkdir(parents=True)  # a suite the rerun does not evaluate
+    (lost / "eval" / "thesis-7.2" / "summary.json").write_text(json.dumps({"episodes": 46, "outcomes": {"docked": 40}}))
+    (lost / "transcribed.json").write_text(json.dumps({"docked": {"random": [982, 1000]}}))
+    (lost / "SOURCE").write_text("models/case3_dvl.pt before the rerun\n")
+    run("--record", fake_run(str(tmp_path / "runs"), 2, 995), str(lost))
+    assert sorted(os.listdir(lost)) == ["SOURCE", "config.toml", "curve.csv", "eval", "run.json", "time_to_95.txt"]
+    assert os.listdir(lost / "eval") == ["random"]
+    out = run(str(root)).stdout
+    row = next(l for l in out.splitlines() if l.startswith("| case3_dvl | random |"))
+    assert "| 1 | 99.5 % |" in row and "2: 995/1000 |" in row  # counted once, not marked transcribed
+    assert "transcribed" not in out
