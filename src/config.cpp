@@ -34,6 +34,8 @@ enum class Rule {
   at_least_1,  // >= 1
   gamma,       // (0, 1]
   unit,        // [0, 1]
+  frac,        // [0, 1)
+  offset,      // [0, 0.5]
   activation,  // "tanh" or "relu"
   layers,      // non-empty list of positive sizes
   algo,        // one of learner_names()
@@ -101,6 +103,7 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(obs, current_speed_scale, positive);
   OTTER_F(obs, current_dir_center_deg, any);
   OTTER_F(obs, current_dir_scale_deg, positive);
+  OTTER_F(obs, shaft_speeds, any);
 
   // Amplitudes are >= 0 (the formulas carry the signs); the s_* are Gaussian widths (> 0).
   OTTER_F(reward, C_ed, nonneg);
@@ -133,6 +136,13 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(dock, collision, any);
   OTTER_F(dock, body_half_width, positive);
   OTTER_F(dock, body_depth, positive);
+
+  OTTER_F(randomize, enabled, any);
+  OTTER_F(randomize, payload_mass_frac, unit);
+  OTTER_F(randomize, payload_x_m, offset);
+  OTTER_F(randomize, payload_y_m, offset);
+  OTTER_F(randomize, damping_frac, frac);
+  OTTER_F(randomize, thrust_frac, frac);
 }
 
 // The learner part of a RunConfig.
@@ -219,10 +229,11 @@ static_assert(sizeof(WorldConfig) == 7 * 8, "update visit_task()");
 static_assert(sizeof(InitConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(CurrentConfig) == 11 * 8, "update visit_task()");
 static_assert(sizeof(SensorConfig) == 8 * 8, "update visit_task()");
-static_assert(sizeof(ObsConfig) == 9 * 8, "update visit_task()");
+static_assert(sizeof(ObsConfig) == 10 * 8, "update visit_task()");
 static_assert(sizeof(RewardConfig) == 21 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
-static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 72 + 168 + 64, "update visit_task()");
+static_assert(sizeof(RandomizeConfig) == 6 * 8, "update visit_task()");
+static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 80 + 168 + 64 + 48, "update visit_task()");
 static_assert(sizeof(PPOConfig) == 240, "update visit_learner()");
 static_assert(sizeof(TrainConfig) == 80, "update visit_learner()");
 static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");
@@ -512,6 +523,8 @@ struct Checker {
       case Rule::at_least_1: if (!(x >= 1)) need = "must be >= 1"; break;
       case Rule::gamma: if (!(x > 0 && x <= 1)) need = "must be in (0, 1]"; break;
       case Rule::unit: if (!(x >= 0 && x <= 1)) need = "must be in [0, 1]"; break;
+      case Rule::frac: if (!(x >= 0 && x < 1)) need = "must be in [0, 1)"; break;
+      case Rule::offset: if (!(x >= 0 && x <= 0.5)) need = "must be in [0, 0.5] [m]"; break;
       default: break;
     }
     if (need) fail(key, std::string(need) + " (got " + shown + ")");

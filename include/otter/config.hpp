@@ -91,6 +91,10 @@ struct SensorConfig {
 // x1 = [x~/pos_scale, y~/pos_scale, e_psi/pi, u/u_scale, v/v_scale, r/r_scale, e_d/e_d_scale,
 //       2 n / n_max - 1]; x2 = x1 + [V_c/current_speed_scale,
 //       (beta_c - current_dir_center_deg)/current_dir_scale_deg].
+// shaft_speeds = true appends [n_act_left / n_max, n_act_right / n_max] (the actual shaft speeds
+// [rad/s] of the propeller state, exact, over the forward limit n_max = 103.93 rad/s, so in about
+// [-0.98, 1]): 8 + 2 or 10 + 2 entries, after x1 or x2. With sim.propeller = "instant" the
+// propeller state is the last applied command.
 struct ObsConfig {
   bool measured_current = true;    // x2 (true) or x1 (false)
   double pos_scale = 10.0;         // [m]
@@ -101,6 +105,7 @@ struct ObsConfig {
   double current_speed_scale = 0.5;      // [m/s]
   double current_dir_center_deg = 180.0;  // [deg]
   double current_dir_scale_deg = 60.0;    // [deg]
+  bool shaft_speeds = false;       // append n_act / n_max of both propellers (2 entries)
 };
 
 // [reward]: every term of §7 (table 6.2, 6.10).
@@ -143,6 +148,24 @@ struct DockConfig {
   double body_depth = 2.0;       // [m]
 };
 
+// [randomize]: model uncertainty (docs/docking-task.md §12). With enabled = true each episode of each
+// env draws its own Otter from the nominal one (otter-model.md §2), every factor uniform and
+// independent: payload mass m_p (1 + payload_mass_frac U[-1, 1]), payload position r_p + [payload_x_m,
+// payload_y_m, 0] U[-1, 1] per axis, the damping D (all six linear terms and the nonlinear yaw term,
+// as make_model derives them for the drawn payload) times (1 + damping_frac U[-1, 1]), and each
+// propeller's thrust coefficients k_pos, k_neg times its own (1 + thrust_frac U[-1, 1]) (a thrust
+// asymmetry). Every derived constant (mass, CG, inertia, M^-1, added mass, draft, restoring,
+// cross-flow) follows from the drawn payload. The defaults are the strengths of otter_eval's
+// randomized-model suite.
+struct RandomizeConfig {
+  bool enabled = false;
+  double payload_mass_frac = 0.2;  // relative half-range of m_p, in [0, 1]
+  double payload_x_m = 0.1;        // half-range of the payload's x offset [m], in [0, 0.5]
+  double payload_y_m = 0.05;       // half-range of the payload's y offset [m], in [0, 0.5]
+  double damping_frac = 0.2;       // relative half-range of D, in [0, 1)
+  double thrust_frac = 0.1;        // relative half-range of each propeller's k_pos, k_neg, in [0, 1)
+};
+
 // The whole task.
 struct TaskConfig {
   std::string name = "case3_dvl";
@@ -154,6 +177,7 @@ struct TaskConfig {
   ObsConfig obs;
   RewardConfig reward;
   DockConfig dock;
+  RandomizeConfig randomize;
 };
 
 // [ppo]: the learner (train/). Defaults are the project's, chosen by measurement.
