@@ -25,12 +25,15 @@ KernelConstants<T> make_kernel_constants(const OtterModel& md) {
     k.A[i] = c(md.added_mass(i));
     k.D[i] = c(md.D_diag(i));
   }
-  // M^-1 splits into (u, w, q) and (v, p, r) blocks (§3); the cross terms are zero.
+  // M^-1 splits into (u, w, q) and (v, p, r) blocks (§3); the cross terms are zero for a payload
+  // on the centreline (the nominal model), kept for the per-vessel models of ModelLanes.
   const int lon[3] = {0, 2, 4}, lat[3] = {1, 3, 5};
   for (int i = 0; i < 3; ++i) {
     for (int j = 0; j < 3; ++j) {
       k.Minv_lon[i][j] = c(md.Minv(lon[i], lon[j]));
       k.Minv_lat[i][j] = c(md.Minv(lat[i], lat[j]));
+      k.Minv_lon_lat[i][j] = c(md.Minv(lon[i], lat[j]));
+      k.Minv_lat_lon[i][j] = c(md.Minv(lat[i], lon[j]));
     }
   }
   k.G22 = c(md.G(2, 2));
@@ -53,12 +56,44 @@ KernelConstants<T> make_kernel_constants(const OtterModel& md) {
   return k;
 }
 
+template <class T>
+void ModelLanes<T>::set_lane(int i, const KernelConstants<T>& k, T k_pos1, T k_neg1, T k_pos2, T k_neg2) {
+  auto put = [&](int f, T x) { v[static_cast<std::size_t>(f) * stride + i] = x; };
+  put(kMtot, k.m_tot);
+  for (int a = 0; a < 3; ++a) {
+    put(kRg + a, k.rg[a]);
+    put(kRp + a, k.rp[a]);
+    put(kA3 + a, k.A[3 + a]);
+    for (int b = 0; b < 3; ++b) put(kIg + 3 * a + b, k.Ig[a][b]);
+  }
+  // Full M^-1 from the kernel's blocks (lon = u, w, q; lat = v, p, r).
+  const int lon[3] = {0, 2, 4}, lat[3] = {1, 3, 5};
+  for (int a = 0; a < 3; ++a) {
+    for (int b = 0; b < 3; ++b) {
+      put(kMinv + 6 * lon[a] + lon[b], k.Minv_lon[a][b]);
+      put(kMinv + 6 * lat[a] + lat[b], k.Minv_lat[a][b]);
+      put(kMinv + 6 * lon[a] + lat[b], k.Minv_lon_lat[a][b]);
+      put(kMinv + 6 * lat[a] + lon[b], k.Minv_lat_lon[a][b]);
+    }
+  }
+  put(kG33, k.G33);
+  put(kG44, k.G44);
+  for (int a = 0; a < 6; ++a) put(kD + a, k.D[a]);
+  put(kYawNl, k.yaw_nl_D66);
+  put(kMpG, k.mp_g);
+  put(kKpos1, k_pos1);
+  put(kKneg1, k_neg1);
+  put(kKpos2, k_pos2);
+  put(kKneg2, k_neg2);
+  put(kCf, k.cf_const);
+}
+
 namespace {
 
 template <class T>
-inline T thrust(const KernelConstants<T>& k, T n_s) {
+inline T thrust(T k_pos, T k_neg, T n_s) {
   // §4.5: separate coefficients for n > 0 and n <= 0.
-  const T kk = n_s > T(0) ? k.k_pos : k.k_neg;
+  const T kk = n_s > T(0) ? k_pos : k_neg;
   return kk * n_s * std::abs(n_s);
 }
 
@@ -66,9 +101,13 @@ inline T thrust(const KernelConstants<T>& k, T n_s) {
 // The propeller model and (when CF > 0) the number of cross-flow strips are template parameters:
 // GCC vectorises the lane loop only when it has no runtime inner loop and no select on a runtime
 // bool; the non-finite flag goes through a T array because a uint8_t store in the lane loop would
-// limit the vectors to 16 bytes.
-template <class T, bool instant, int CF>
-void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h) {
+// limit the vectors to 16 bytes. Rand: the model constants that a drawn model changes come per lane
+// from ModelLanes (lk = its array at this block, S = its stride) instead of from k; the expressions
+// are the same, so a lane holding k's values gives k's results, and the lon/lat cross blocks of M^-1
+// are added last (exactly nothing when they are zero).
+template <class T, bool instant, int CF, bool Rand>
+void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, const T* __restrict lk, int S) {
+  using ML = ModelLanes<T>;
   T* __restrict px = st.eta[0].data() + base;
   T* __restrict py = st.eta[1].data() + base;
   T* __restrict pz = st.eta[2].data() + base;
@@ -89,12 +128,29 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h) {
   const T* __restrict pce = st.cur_e.data() + base;
   std::uint8_t* __restrict bad = st.nonfinite.data() + base;
 
-  const T m_tot = k.m_tot, rg0 = k.rg[0], rg1 = k.rg[1], rg2 = k.rg[2];
   const int cf_n = CF > 0 ? CF : k.cf_n;
   alignas(64) T ok[kBlock];
 
 #pragma omp simd
   for (int l = 0; l < kBlock; ++l) {
+    // The model constants: shared (k) or this lane's (lk).
+#define OTTER_K(field, f) (Rand ? lk[(f) * S + l] : (field))
+    const T m_tot = OTTER_K(k.m_tot, ML::kMtot);
+    const T rg0 = OTTER_K(k.rg[0], ML::kRg), rg1 = OTTER_K(k.rg[1], ML::kRg + 1), rg2 = OTTER_K(k.rg[2], ML::kRg + 2);
+    const T Ig00 = OTTER_K(k.Ig[0][0], ML::kIg + 0), Ig01 = OTTER_K(k.Ig[0][1], ML::kIg + 1), Ig02 = OTTER_K(k.Ig[0][2], ML::kIg + 2);
+    const T Ig10 = OTTER_K(k.Ig[1][0], ML::kIg + 3), Ig11 = OTTER_K(k.Ig[1][1], ML::kIg + 4), Ig12 = OTTER_K(k.Ig[1][2], ML::kIg + 5);
+    const T Ig20 = OTTER_K(k.Ig[2][0], ML::kIg + 6), Ig21 = OTTER_K(k.Ig[2][1], ML::kIg + 7), Ig22 = OTTER_K(k.Ig[2][2], ML::kIg + 8);
+    const T A3 = OTTER_K(k.A[3], ML::kA3), A4 = OTTER_K(k.A[4], ML::kA3 + 1), A5 = OTTER_K(k.A[5], ML::kA3 + 2);
+    const T G33 = OTTER_K(k.G33, ML::kG33), G44 = OTTER_K(k.G44, ML::kG44);
+    const T D0 = OTTER_K(k.D[0], ML::kD), D1 = OTTER_K(k.D[1], ML::kD + 1), D2 = OTTER_K(k.D[2], ML::kD + 2);
+    const T D3 = OTTER_K(k.D[3], ML::kD + 3), D4 = OTTER_K(k.D[4], ML::kD + 4), D5 = OTTER_K(k.D[5], ML::kD + 5);
+    const T yaw_nl_D66 = OTTER_K(k.yaw_nl_D66, ML::kYawNl);
+    const T mp_g = OTTER_K(k.mp_g, ML::kMpG);
+    const T rp0 = OTTER_K(k.rp[0], ML::kRp), rp1 = OTTER_K(k.rp[1], ML::kRp + 1), rp2 = OTTER_K(k.rp[2], ML::kRp + 2);
+    const T kp1 = OTTER_K(k.k_pos, ML::kKpos1), kn1 = OTTER_K(k.k_neg, ML::kKneg1);
+    const T kp2 = OTTER_K(k.k_pos, ML::kKpos2), kn2 = OTTER_K(k.k_neg, ML::kKneg2);
+    const T cf_const = OTTER_K(k.cf_const, ML::kCf);
+
     const T x = px[l], y = py[l], z = pz[l], phi = pphi[l], theta = ptheta[l], psi = ppsi[l];
     const T u = pu[l], v = pv[l], w = pw[l], p = pp[l], q = pq[l], r = pr[l];
     const T c1 = pc1[l], c2 = pc2[l];
@@ -113,43 +169,45 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h) {
     const T n1 = instant ? c1 : pn1[l], n2 = instant ? c2 : pn2[l];
     const T n1s = std::min(std::max(n1, k.n_min), k.n_max);
     const T n2s = std::min(std::max(n2, k.n_min), k.n_max);
-    const T T1 = thrust(k, n1s), T2 = thrust(k, n2s);
+    const T T1 = thrust(kp1, kn1, n1s), T2 = thrust(kp2, kn2, n2s);
     const T tau_X = T1 + T2;
     // Equal thrusts give exactly zero yaw moment (a straight run must stay straight, §7): with FMA
-    // contraction -l1 T1 - l2 T2 would leave the rounding error of one product.
-    const T tau_N = n1s == n2s ? -(k.l1 + k.l2) * T1 : -k.l1 * T1 - k.l2 * T2;
+    // contraction -l1 T1 - l2 T2 would leave the rounding error of one product. (Per-lane models:
+    // equal shaft speeds and equal coefficients.)
+    const bool same_T = Rand ? ((n1s == n2s) & (kp1 == kp2) & (kn1 == kn2)) : n1s == n2s;
+    const T tau_N = same_T ? -(k.l1 + k.l2) * T1 : -k.l1 * T1 - k.l2 * T2;
 
     // §4.2 C_RB nu_r = [f ; rg x f + w x (Ig w)], f = m_tot (w x v_r + w x (w x rg)).
     const T wxrg0 = q * rg2 - r * rg1, wxrg1 = r * rg0 - p * rg2, wxrg2 = p * rg1 - q * rg0;
     const T f0 = m_tot * ((q * w - r * vr) + (q * wxrg2 - r * wxrg1));
     const T f1 = m_tot * ((r * ur - p * w) + (r * wxrg0 - p * wxrg2));
     const T f2 = m_tot * ((p * vr - q * ur) + (p * wxrg1 - q * wxrg0));
-    const T Iw0 = k.Ig[0][0] * p + k.Ig[0][1] * q + k.Ig[0][2] * r;
-    const T Iw1 = k.Ig[1][0] * p + k.Ig[1][1] * q + k.Ig[1][2] * r;
-    const T Iw2 = k.Ig[2][0] * p + k.Ig[2][1] * q + k.Ig[2][2] * r;
+    const T Iw0 = Ig00 * p + Ig01 * q + Ig02 * r;
+    const T Iw1 = Ig10 * p + Ig11 * q + Ig12 * r;
+    const T Iw2 = Ig20 * p + Ig21 * q + Ig22 * r;
     const T mrb0 = (rg1 * f2 - rg2 * f1) + (q * Iw2 - r * Iw1);
     const T mrb1 = (rg2 * f0 - rg0 * f2) + (r * Iw0 - p * Iw2);
     const T mrb2 = (rg0 * f1 - rg1 * f0) + (p * Iw1 - q * Iw0);
 
     // §4.3 C_A nu_r = [w x a ; v_r x a + w x b], a = A[0:3] v_r, b = A[3:6] w (Munk terms kept).
     const T a0 = k.A[0] * ur, a1 = k.A[1] * vr, a2 = k.A[2] * w;
-    const T b0 = k.A[3] * p, b1 = k.A[4] * q, b2 = k.A[5] * r;
+    const T b0 = A3 * p, b1 = A4 * q, b2 = A5 * r;
     const T caf0 = q * a2 - r * a1, caf1 = r * a0 - p * a2, caf2 = p * a1 - q * a0;
     const T cam0 = (vr * a2 - w * a1) + (q * b2 - r * b1);
     const T cam1 = (w * a0 - ur * a2) + (r * b0 - p * b2);
     const T cam2 = (ur * a1 - vr * a0) + (p * b1 - q * b0);
 
     // §4.6 linear damping on nu_r plus nonlinear yaw damping.
-    const T d0 = -k.D[0] * ur, d1 = -k.D[1] * vr, d2 = -k.D[2] * w;
-    const T d3 = -k.D[3] * p, d4 = -k.D[4] * q;
-    const T d5 = -k.D[5] * r - k.yaw_nl_D66 * std::abs(r) * r;
+    const T d0 = -D0 * ur, d1 = -D1 * vr, d2 = -D2 * w;
+    const T d3 = -D3 * p, d4 = -D4 * q;
+    const T d5 = -D5 * r - yaw_nl_D66 * std::abs(r) * r;
 
     // §4.7 cross-flow drag, strip theory over cf_n points.
     T Ycf = T(0), Ncf = T(0);
     auto strip = [&](int i) {
       const T xi = k.cf_x[i];
       const T vi = vr + xi * r;
-      const T U = k.cf_const * (vi * std::abs(vi));
+      const T U = cf_const * (vi * std::abs(vi));
       Ycf -= U;
       Ncf -= xi * U;
     };
@@ -162,12 +220,12 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h) {
 
     // §4.8 restoring, sparse G; §4.4 payload force g_0 = [f_p ; rp x f_p].
     const T gz = k.G22 * z + k.G24 * theta;
-    const T gphi = k.G33 * phi;
-    const T gth = k.G42 * z + k.G44 * theta;
-    const T fp0 = -k.mp_g * sth, fp1 = k.mp_g * cth * sphi, fp2 = k.mp_g * cth * cphi;
-    const T mp0 = k.rp[1] * fp2 - k.rp[2] * fp1;
-    const T mp1 = k.rp[2] * fp0 - k.rp[0] * fp2;
-    const T mp2 = k.rp[0] * fp1 - k.rp[1] * fp0;
+    const T gphi = G33 * phi;
+    const T gth = k.G42 * z + G44 * theta;
+    const T fp0 = -mp_g * sth, fp1 = mp_g * cth * sphi, fp2 = mp_g * cth * cphi;
+    const T mp0 = rp1 * fp2 - rp2 * fp1;
+    const T mp1 = rp2 * fp0 - rp0 * fp2;
+    const T mp2 = rp0 * fp1 - rp1 * fp0;
 
     // §4.9 sum = tau + tau_damp + tau_cf - C nu_r - G eta + g_0.
     const T s0 = tau_X + d0 - (f0 + caf0) + fp0;
@@ -178,14 +236,41 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h) {
     const T s5 = tau_N + d5 + Ncf - (mrb2 + cam2) + mp2;
 
     // nu_dot = nu_c_dot + M^-1 sum, with M^-1 in its (u,w,q) and (v,p,r) blocks.
-    const auto& Ml = k.Minv_lon;
-    const auto& Mt = k.Minv_lat;
-    const T udot = r * v_c + (Ml[0][0] * s0 + Ml[0][1] * s2 + Ml[0][2] * s4);
-    const T wdot = Ml[1][0] * s0 + Ml[1][1] * s2 + Ml[1][2] * s4;
-    const T qdot = Ml[2][0] * s0 + Ml[2][1] * s2 + Ml[2][2] * s4;
-    const T vdot = -r * u_c + (Mt[0][0] * s1 + Mt[0][1] * s3 + Mt[0][2] * s5);
-    const T pdot = Mt[1][0] * s1 + Mt[1][1] * s3 + Mt[1][2] * s5;
-    const T rdot = Mt[2][0] * s1 + Mt[2][1] * s3 + Mt[2][2] * s5;
+    // M^-1 entry (i, j) of the full 6x6 (u, v, w, p, q, r order): shared or this lane's.
+#define OTTER_MI(blk, a, b, i, j) OTTER_K(k.blk[a][b], ML::kMinv + 6 * (i) + (j))
+    const T udot_l = OTTER_MI(Minv_lon, 0, 0, 0, 0) * s0 + OTTER_MI(Minv_lon, 0, 1, 0, 2) * s2 + OTTER_MI(Minv_lon, 0, 2, 0, 4) * s4;
+    const T wdot_l = OTTER_MI(Minv_lon, 1, 0, 2, 0) * s0 + OTTER_MI(Minv_lon, 1, 1, 2, 2) * s2 + OTTER_MI(Minv_lon, 1, 2, 2, 4) * s4;
+    const T qdot_l = OTTER_MI(Minv_lon, 2, 0, 4, 0) * s0 + OTTER_MI(Minv_lon, 2, 1, 4, 2) * s2 + OTTER_MI(Minv_lon, 2, 2, 4, 4) * s4;
+    const T vdot_l = OTTER_MI(Minv_lat, 0, 0, 1, 1) * s1 + OTTER_MI(Minv_lat, 0, 1, 1, 3) * s3 + OTTER_MI(Minv_lat, 0, 2, 1, 5) * s5;
+    const T pdot_l = OTTER_MI(Minv_lat, 1, 0, 3, 1) * s1 + OTTER_MI(Minv_lat, 1, 1, 3, 3) * s3 + OTTER_MI(Minv_lat, 1, 2, 3, 5) * s5;
+    const T rdot_l = OTTER_MI(Minv_lat, 2, 0, 5, 1) * s1 + OTTER_MI(Minv_lat, 2, 1, 5, 3) * s3 + OTTER_MI(Minv_lat, 2, 2, 5, 5) * s5;
+    T udot, wdot, qdot, vdot, pdot, rdot;
+    if constexpr (Rand) {
+      // The cross blocks (a payload off the centreline couples surge/heave/pitch with sway/roll/yaw).
+#define OTTER_X(i, j) lk[(ML::kMinv + 6 * (i) + (j)) * S + l]
+      const T udot_x = OTTER_X(0, 1) * s1 + OTTER_X(0, 3) * s3 + OTTER_X(0, 5) * s5;
+      const T wdot_x = OTTER_X(2, 1) * s1 + OTTER_X(2, 3) * s3 + OTTER_X(2, 5) * s5;
+      const T qdot_x = OTTER_X(4, 1) * s1 + OTTER_X(4, 3) * s3 + OTTER_X(4, 5) * s5;
+      const T vdot_x = OTTER_X(1, 0) * s0 + OTTER_X(1, 2) * s2 + OTTER_X(1, 4) * s4;
+      const T pdot_x = OTTER_X(3, 0) * s0 + OTTER_X(3, 2) * s2 + OTTER_X(3, 4) * s4;
+      const T rdot_x = OTTER_X(5, 0) * s0 + OTTER_X(5, 2) * s2 + OTTER_X(5, 4) * s4;
+#undef OTTER_X
+      udot = r * v_c + (udot_l + udot_x);
+      wdot = wdot_l + wdot_x;
+      qdot = qdot_l + qdot_x;
+      vdot = -r * u_c + (vdot_l + vdot_x);
+      pdot = pdot_l + pdot_x;
+      rdot = rdot_l + rdot_x;
+    } else {
+      udot = r * v_c + udot_l;
+      wdot = wdot_l;
+      qdot = qdot_l;
+      vdot = -r * u_c + vdot_l;
+      pdot = pdot_l;
+      rdot = rdot_l;
+    }
+#undef OTTER_MI
+#undef OTTER_K
 
     // §5.1 velocity first.
     const T un = u + h * udot, vn = v + h * vdot, wn = w + h * wdot;
@@ -226,23 +311,38 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h) {
 
 constexpr int kDefaultStrips = 21;  // OtterParams::cf_strips; other counts take the generic path
 
-template <class T>
-void step_blocks(const KernelConstants<T>& k, BatchState<T>& st, const StepOptions& opts, int b0, int b1) {
+template <class T, bool Rand>
+void step_blocks_impl(const KernelConstants<T>& k, BatchState<T>& st, const StepOptions& opts, int b0, int b1,
+                      const ModelLanes<T>* lanes) {
   const int sub = std::max(1, opts.substeps);
   const T h = static_cast<T>(opts.h / sub);
   const bool instant = opts.propeller == PropellerModel::instant;
+  const int S = Rand ? lanes->stride : 0;
   for (int b = b0; b < b1; ++b) {
     std::fill_n(st.nonfinite.data() + b * kBlock, kBlock, std::uint8_t(0));
     const int base = b * kBlock;
+    const T* lk = Rand ? lanes->v.data() + base : nullptr;
     for (int s = 0; s < sub; ++s) {
       if (k.cf_n == kDefaultStrips) {
-        if (instant) step_block<T, true, kDefaultStrips>(k, st, base, h);
-        else step_block<T, false, kDefaultStrips>(k, st, base, h);
+        if (instant) step_block<T, true, kDefaultStrips, Rand>(k, st, base, h, lk, S);
+        else step_block<T, false, kDefaultStrips, Rand>(k, st, base, h, lk, S);
       } else {
-        if (instant) step_block<T, true, 0>(k, st, base, h);
-        else step_block<T, false, 0>(k, st, base, h);
+        if (instant) step_block<T, true, 0, Rand>(k, st, base, h, lk, S);
+        else step_block<T, false, 0, Rand>(k, st, base, h, lk, S);
       }
     }
+  }
+}
+
+template <class T>
+void step_blocks(const KernelConstants<T>& k, BatchState<T>& st, const StepOptions& opts, int b0, int b1,
+                 const ModelLanes<T>* lanes) {
+  if (lanes) {
+    if (lanes->stride < st.padded() || lanes->v.size() != static_cast<std::size_t>(ModelLanes<T>::kNumFields) * lanes->stride)
+      throw std::invalid_argument("step_blocks: ModelLanes not sized for this batch");
+    step_blocks_impl<T, true>(k, st, opts, b0, b1, lanes);
+  } else {
+    step_blocks_impl<T, false>(k, st, opts, b0, b1, nullptr);
   }
 }
 
@@ -267,8 +367,12 @@ int step(const KernelConstants<T>& k, BatchState<T>& st, const StepOptions& opts
 
 template KernelConstants<float> make_kernel_constants<float>(const OtterModel&);
 template KernelConstants<double> make_kernel_constants<double>(const OtterModel&);
-template void step_blocks<float>(const KernelConstants<float>&, BatchState<float>&, const StepOptions&, int, int);
-template void step_blocks<double>(const KernelConstants<double>&, BatchState<double>&, const StepOptions&, int, int);
+template void step_blocks<float>(const KernelConstants<float>&, BatchState<float>&, const StepOptions&, int, int,
+                                 const ModelLanes<float>*);
+template void step_blocks<double>(const KernelConstants<double>&, BatchState<double>&, const StepOptions&, int, int,
+                                  const ModelLanes<double>*);
+template struct ModelLanes<float>;
+template struct ModelLanes<double>;
 template int step<float>(const KernelConstants<float>&, BatchState<float>&, const StepOptions&, int);
 template int step<double>(const KernelConstants<double>&, BatchState<double>&, const StepOptions&, int);
 

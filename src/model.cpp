@@ -126,4 +126,22 @@ OtterModel make_model(const OtterParams& p) {
   return md;
 }
 
+OtterModel perturbed_model(const OtterParams& p, const ModelFactors& f) {
+  OtterParams q = p;
+  q.mp = p.mp * f.payload_mass;
+  q.rp(0) = p.rp(0) + f.payload_dx;
+  q.rp(1) = p.rp(1) + f.payload_dy;
+  OtterModel md = make_model(q);
+  if (f.damping != 1.0) {
+    md.X_u *= f.damping;
+    md.Y_v *= f.damping;
+    md.Z_w *= f.damping;
+    md.K_p *= f.damping;
+    md.M_q *= f.damping;
+    md.N_r *= f.damping;
+    md.D_diag *= f.damping;
+  }
+  return md;
+}
+
 }  // namespace otter

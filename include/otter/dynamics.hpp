@@ -17,6 +17,8 @@ struct KernelConstants {
   T A[6];                          // diagonal of M_A
   T Minv_lon[3][3];                // M^-1 restricted to (u, w, q), §3
   T Minv_lat[3][3];                // M^-1 restricted to (v, p, r)
+  T Minv_lon_lat[3][3];            // rows (u, w, q), columns (v, p, r): zero for the nominal
+  T Minv_lat_lon[3][3];            // model, non-zero when the payload sits off the centreline
   T G22, G24, G33, G42, G44;       // non-zeros of G (zero-based indices 2 = z, 3 = phi, 4 = theta)
   T D[6];                          // diagonal of D
   T yaw_nl_D66;                    // yaw_nl * D66
@@ -31,6 +33,41 @@ struct KernelConstants {
 
 template <class T>
 KernelConstants<T> make_kernel_constants(const OtterModel& model);
+
+// Per-vessel model constants for model uncertainty ([randomize], docs/docking-task.md §12): the
+// KernelConstants that a drawn model changes, one array per constant over the padded batch,
+// field-major: value f of vessel i at v[f * stride + i] (stride = padded batch size, a multiple of
+// kBlock). The kernel reads these per lane instead of the shared KernelConstants, and then also
+// applies the lon/lat cross blocks of M^-1 (a payload off the centreline couples them). Mutable
+// per-episode data (the model stays read-only); set a lane with set_lane().
+template <class T>
+struct ModelLanes {
+  enum Field : int {
+    kMtot = 0,              // m_tot [kg]
+    kRg = 1,                // rg[3] [m]
+    kIg = 4,                // Ig[3][3] row-major [kg m^2]
+    kA3 = 13,               // A[3..5]: inertia-based added mass (A[0..2] use the hull mass only)
+    kMinv = 16,             // M^-1, full 6x6 row-major, (u, v, w, p, q, r) order
+    kG33 = 52, kG44 = 53,   // G(3,3), G(4,4) (roll, pitch restoring; the heave terms stay)
+    kD = 54,                // D[6]
+    kYawNl = 60,            // yaw_nl * D66
+    kMpG = 61,              // m_p g [N]
+    kRp = 62,               // rp[3] [m]
+    kKpos1 = 65, kKneg1 = 66, kKpos2 = 67, kKneg2 = 68,  // thrust coefficients, left and right
+    kCf = 69,               // cross-flow constant 0.5 rho_cf T Cd_2D dx (the draft follows m_tot)
+    kNumFields = 70
+  };
+  int stride = 0;
+  AlignedVector<T> v;
+  void resize(int padded) {
+    stride = padded;
+    v.assign(static_cast<std::size_t>(kNumFields) * padded, T(0));
+  }
+  T get(int f, int i) const { return v[static_cast<std::size_t>(f) * stride + i]; }
+  // Vessel i gets k's model constants with per-propeller thrust coefficients (k_pos1, k_neg1) for
+  // the left and (k_pos2, k_neg2) for the right propeller.
+  void set_lane(int i, const KernelConstants<T>& k, T k_pos1, T k_neg1, T k_pos2, T k_neg2);
+};
 
 struct StepOptions {
   double h = 0.02;                 // step [s]
@@ -48,9 +85,14 @@ inline StepOptions step_options(const SimConfig& sim) {
 
 // Advance blocks [block_begin, block_end) of the batch by one step of opts.h, using the commands in
 // state.n_cmd. Thread-free: callers parallelise over blocks. Sets state.nonfinite per vessel.
+//
+// lanes (null: the shared model): per-vessel model constants (ModelLanes) that replace k's, each
+// lane its own model; k then supplies only what no drawn model changes (strip positions, limits,
+// T_n, lever arms, the hull's added mass). A lane holding k's own values steps bit for bit as
+// without lanes when the cross blocks of M^-1 are zero.
 template <class T>
 void step_blocks(const KernelConstants<T>& k, BatchState<T>& state, const StepOptions& opts,
-                 int block_begin, int block_end);
+                 int block_begin, int block_end, const ModelLanes<T>* lanes = nullptr);
 
 // Advance the whole batch, in parallel over blocks with `threads` OpenMP threads (0 = all).
 // Results are bitwise identical for any thread count. Returns the number of vessels flagged

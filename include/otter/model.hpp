@@ -81,6 +81,25 @@ struct OtterModel {
 // parameter makes the model meaningless (non-positive mass, length, time constant, ...).
 OtterModel make_model(const OtterParams& params = OtterParams{});
 
+// One draw of model uncertainty ([randomize], docs/docking-task.md §12), as factors on and offsets
+// to the nominal parameters. The defaults are the nominal model.
+struct ModelFactors {
+  double payload_mass = 1.0;    // m_p = payload_mass * p.mp
+  double payload_dx = 0.0;      // r_p = p.rp + [payload_dx, payload_dy, 0] [m]
+  double payload_dy = 0.0;
+  double damping = 1.0;         // D (all six linear terms, and so the nonlinear yaw term) times this
+  double thrust_left = 1.0;     // k_pos, k_neg of the left (port) propeller times this
+  double thrust_right = 1.0;    // ... of the right (starboard) propeller
+};
+
+// The model of p with f's payload (every derived constant of §3 recomputed for it: mass, CG,
+// inertia, M, M^-1, draft, restoring, natural frequencies, damping, cross-flow) and its linear
+// damping D_diag (with X_u, ..., N_r) times f.damping. The propeller limits n_max, n_min stay those
+// of p (they are shaft-speed limits); the per-propeller thrust factors are not part of an
+// OtterModel, which has one k_pos and k_neg: the kernel takes them per vessel (ModelLanes).
+// Nominal factors give make_model(p) bit for bit.
+OtterModel perturbed_model(const OtterParams& p, const ModelFactors& f);
+
 // The 2-D Hoerner cross-flow drag coefficient for a section with beam B and draft T (§3):
 // linear interpolation in the reference's 20-point table of (B / 2T, C_D), clamped at both ends.
 double hoerner(double B, double T);
