@@ -51,7 +51,7 @@ namespace {
 // Sensor noise: 4 draws per observation, each giving two normals (x, y), (psi, u), (v, r),
 // (V_c, beta_c); draw counter = kDrawsPerObs * n + k for the observation at step n.
 constexpr std::uint64_t kDrawsPerObs = 4;
-constexpr int kMaxObs = 10;
+constexpr int kMaxObs = 12;  // x2 (10) + the shaft speeds (2)
 
 // Lane flags of the task pass.
 constexpr std::int32_t kFlagNear = 1;   // success decision within float rounding of a threshold
@@ -194,6 +194,8 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
   }
 
   collision_ = cfg_.dock.collision;
+  randomize_ = cfg_.randomize.enabled;
+  factors_.assign(n_, ModelFactors{});
   // §3 Gauss-Markov current, x - x0 -> phi (x - x0) + sigma sqrt(1 - phi^2) z per step of h with
   // phi = exp(-h / tau): the exact discretisation of dx/dt = -(x - x0) / tau + w, whose noise scales
   // as sqrt(h) (sigma sqrt(2 h / tau) for h << tau), so the statistics do not depend on h.
@@ -235,6 +237,11 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
   Vc0_.assign(P, 0.f);
   beta0_.assign(P, 0.f);
   current_key_.assign(P, 0);
+  if (randomize_) {
+    // Every lane starts nominal (padded lanes stay so); begin_episode draws the envs' models.
+    lanes_.resize(padded_);
+    for (int i = 0; i < padded_; ++i) lanes_.set_lane(i, kc_, kc_.k_pos, kc_.k_neg, kc_.k_pos, kc_.k_neg);
+  }
   init_.assign(n_, EpisodeInit{});
   has_fixed_init_.assign(n_, 0);
   fixed_init_.assign(n_, EpisodeInit{});
@@ -305,29 +312,59 @@ void DockingEnv::begin_episode(int i) {
     // §2 initial state, §3 current: from env i's init stream for this episode.
     in = task::draw_init(tc_, rng::Stream::make(seed_, env_offset_ + static_cast<std::uint64_t>(i), episode_[i], rng::kInit));
   }
-  // Start at the hydrostatic equilibrium in heave, roll and pitch (§1), moving at u0.
+  // The episode's model: nominal, or drawn (§11) from env i's model stream for this episode.
+  const OtterModel* md = &model_;
+  OtterModel drawn;
+  Equilibrium eq = eq_;
+  double k_pos[2] = {model_.p.k_pos, model_.p.k_pos};
+  if (randomize_) {
+    const RandomizeConfig& rc = cfg_.randomize;
+    const rng::Stream r = rng::Stream::make(seed_, env_offset_ + static_cast<std::uint64_t>(i), episode_[i], rng::kModel);
+    ModelFactors f;
+    f.payload_mass = 1.0 + rc.payload_mass_frac * r.uniform(0, -1.0, 1.0);
+    f.payload_dx = rc.payload_x_m * r.uniform(1, -1.0, 1.0);
+    f.payload_dy = rc.payload_y_m * r.uniform(2, -1.0, 1.0);
+    f.damping = 1.0 + rc.damping_frac * r.uniform(3, -1.0, 1.0);
+    f.thrust_left = 1.0 + rc.thrust_frac * r.uniform(4, -1.0, 1.0);
+    f.thrust_right = 1.0 + rc.thrust_frac * r.uniform(5, -1.0, 1.0);
+    factors_[i] = f;
+    drawn = perturbed_model(model_.p, f);
+    md = &drawn;
+    eq = hydrostatic_equilibrium(drawn);
+    k_pos[0] = model_.p.k_pos * f.thrust_left;
+    k_pos[1] = model_.p.k_pos * f.thrust_right;
+    const KernelConstants<float> kc = make_kernel_constants<float>(drawn);
+    lanes_.set_lane(i, kc, static_cast<float>(k_pos[0]), static_cast<float>(model_.p.k_neg * f.thrust_left),
+                    static_cast<float>(k_pos[1]), static_cast<float>(model_.p.k_neg * f.thrust_right));
+  }
+  // Start at the (episode model's) hydrostatic equilibrium in heave, roll and pitch (§1), at u0.
   VesselState v;
   v.eta[0] = in.x0;
   v.eta[1] = in.y0;
-  v.eta[2] = eq_.z;
-  v.eta[3] = eq_.phi;
-  v.eta[4] = eq_.theta;
+  v.eta[2] = eq.z;
+  v.eta[3] = eq.phi;
+  v.eta[4] = eq.theta;
   v.eta[5] = in.psi0;
   v.nu[0] = in.u0;
-  double a0 = 0.0;
+  double a0[2] = {0.0, 0.0};
   if (cfg_.sim.propeller == PropellerModel::lag) {
-    // Propellers at the speed that holds u0 in steady surge: 2 T(n) = D11 u0 + m_p g sin(theta).
-    const double thrust = model_.D_diag(0) * in.u0 + model_.p.mp * model_.p.g * std::sin(eq_.theta);
-    const double n = thrust > 0 ? std::sqrt(thrust / (2.0 * model_.p.k_pos)) : 0.0;
-    v.n_act[0] = v.n_act[1] = n;
-    a0 = n / model_.n_max;
+    // Propellers at the speed that holds u0 in steady surge: 2 T(n) = D11 u0 + m_p g sin(theta),
+    // each propeller half the thrust with its own coefficient.
+    const double thrust = md->D_diag(0) * in.u0 + md->p.mp * md->p.g * std::sin(eq.theta);
+    for (int j = 0; j < 2; ++j) {
+      const double n = thrust > 0 ? std::sqrt(thrust / (2.0 * k_pos[j])) : 0.0;
+      v.n_act[j] = n;
+      a0[j] = n / model_.n_max;
+    }
   }
   state_.set_vessel(i, v);
   state_.set_current(i, in.V_c, in.beta_c);
-  state_.n_cmd[0][i] = state_.n_cmd[1][i] = static_cast<float>(v.n_act[0]);
+  state_.n_cmd[0][i] = static_cast<float>(v.n_act[0]);
+  state_.n_cmd[1][i] = static_cast<float>(v.n_act[1]);
   steps_[i] = 0;
   ret_[i] = 0.0;
-  a_prev_[0][i] = a_prev_[1][i] = static_cast<float>(a0);
+  a_prev_[0][i] = static_cast<float>(a0[0]);
+  a_prev_[1][i] = static_cast<float>(a0[1]);
   Vc_[i] = static_cast<float>(in.V_c);
   beta_[i] = static_cast<float>(in.beta_c);
   noise_key_[i] = rng::Stream::make(seed_, env_offset_ + static_cast<std::uint64_t>(i), episode_[i], rng::kSensor).key;
@@ -366,11 +403,25 @@ void DockingEnv::observe_block(int b, float* out) const {
     if (tc_.measured_current) observe_lanes<false, true>(tf_, a, out);
     else observe_lanes<false, false>(tf_, a, out);
   }
+  if (tc_.shaft_speeds) {
+    // §5 obs.shaft_speeds: the propeller state over n_max, exact (no sensor noise).
+    const float inv_n_max = 1.0f / kc_.n_max;
+    const float* __restrict n1 = state_.n_act[0].data() + base;
+    const float* __restrict n2 = state_.n_act[1].data() + base;
+    float* __restrict o1 = out + tc_.shaft_speed_row() * kBlock;
+    float* __restrict o2 = o1 + kBlock;
+#pragma omp simd
+    for (int l = 0; l < kBlock; ++l) {
+      o1[l] = n1[l] * inv_n_max;
+      o2[l] = n2[l] * inv_n_max;
+    }
+  }
 }
 
 void DockingEnv::write_rows(const float* soa, int b, std::uint32_t lanes, float* dst) const {
   float* rows = dst + static_cast<std::size_t>(b) * kBlock * obs_dim_;
   if (obs_dim_ == 10) store_rows<10>(soa, rows, lanes);
+  else if (obs_dim_ == 12) store_rows<12>(soa, rows, lanes);
   else store_rows<8>(soa, rows, lanes);
 }
 
@@ -586,7 +637,7 @@ void DockingEnv::publish_block(int b, const Scratch& s) {
 void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch& s) {
   for (int b = b0; b < b1; ++b) {
     sanitize_actions_block(b, actions, s);
-    step_blocks(kc_, state_, opts_, b, b + 1);
+    step_blocks(kc_, state_, opts_, b, b + 1, randomize_ ? &lanes_ : nullptr);
     std::int32_t flagged;
     if (collision_ == CollisionMode::off) {
       flagged = task_block<false>(b, s);

@@ -167,6 +167,10 @@ void DockingEnv::serialize(Archive& ar) {
     ar.vec(beta0_);
     ar.vec(current_key_);
   }
+  if (randomize_) {
+    ar.vec(factors_);
+    ar.vec(lanes_.v);
+  }
 }
 
 std::string DockingEnv::save_state() const {
@@ -232,6 +236,16 @@ std::string DockingEnv::snapshot_problem() const {
           r.speed < 0 || !std::isfinite(r.x) || !std::isfinite(r.y))
         return "an impossible collision record";
     }
+  }
+  if (randomize_) {
+    for (const ModelFactors& f : factors_) {
+      const double v[] = {f.payload_mass, f.payload_dx, f.payload_dy, f.damping, f.thrust_left, f.thrust_right};
+      for (double x : v)
+        if (!std::isfinite(x)) return "a non-finite model factor";
+      if (f.payload_mass < 0 || f.damping <= 0 || f.thrust_left <= 0 || f.thrust_right <= 0)
+        return "an impossible model factor";
+    }
+    if (!all_finite(lanes_.v)) return "a non-finite per-env model constant";
   }
   if (counters_.nonfinite_actions < 0 || counters_.clipped_actions < 0 || counters_.diverged < 0)
     return "a negative input counter";

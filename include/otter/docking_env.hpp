@@ -117,7 +117,15 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   std::int64_t episode_index(int env) const { return episode_[env]; }
   const InputCounters& counters() const { return counters_; }
   const TaskConfig& config() const { return cfg_; }
+  // The nominal model (every env's, unless [randomize] is on).
   const OtterModel& model() const { return model_; }
+  // randomize.enabled: the factors env i's running episode drew (nominal factors when off), and
+  // the model they make (perturbed_model of the nominal parameters; the thrust factors are per
+  // propeller on top of its k_pos, k_neg). Drawn at every episode start from the stream (seed,
+  // global env index, episode, rng::kModel): draws 0..5 are U[-1, 1] for the payload mass, x, y,
+  // damping, left and right thrust.
+  const ModelFactors& model_factors(int env) const { return factors_[env]; }
+  OtterModel episode_model(int env) const { return perturbed_model(model_.p, factors_[env]); }
   int threads() const { return threads_; }
   void set_threads(int threads);
   // Data-parallel training: env i draws the streams of env `offset + i` of one big env (its
@@ -202,6 +210,11 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   AlignedVector<float> Vc0_, beta0_;
   AlignedVector<std::uint64_t> current_key_;
   float gm_[5] = {};
+  // randomize.enabled: each env's drawn factors (per env) and the kernel constants they make (per
+  // padded lane; padded lanes hold the nominal model). Sized 0 when off.
+  bool randomize_ = false;
+  std::vector<ModelFactors> factors_;
+  ModelLanes<float> lanes_;
   AlignedVector<float> rn_table_, step_obs_table_;  // r_n and 2 n / n_max - 1 for n = 0..n_max
   std::vector<EpisodeInit> init_;
   std::vector<std::uint8_t> has_fixed_init_;

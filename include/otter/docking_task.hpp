@@ -70,6 +70,7 @@ struct TaskConstants {
   double body_half_width, body_depth, hull_half_L, hull_half_B;
   // observation
   bool measured_current;
+  bool shaft_speeds;  // obs.shaft_speeds: n_act / n_max of both propellers appended
   double inv_pos, inv_u, inv_v, inv_r, inv_e_d, inv_Vc, beta_center, inv_beta;
   double pos_scale, u_scale, v_scale, r_scale, Vc_scale, beta_scale;  // [m], [m/s], [rad/s], [rad]
   // start draws (§2, §3): positions [m], psi0_span [rad], speeds [m/s]; the current's direction
@@ -79,7 +80,9 @@ struct TaskConstants {
   double Vc_min, Vc_max, beta_min_deg, beta_max_deg, beta_none;
 
   static TaskConstants from(const TaskConfig& c);
-  int obs_dim() const { return measured_current ? 10 : 8; }
+  int obs_dim() const { return (measured_current ? 10 : 8) + (shaft_speeds ? 2 : 0); }
+  // Row of the first shaft-speed entry (obs.shaft_speeds).
+  int shaft_speed_row() const { return measured_current ? 10 : 8; }
 };
 
 inline TaskConstants TaskConstants::from(const TaskConfig& c) {
@@ -117,6 +120,7 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.hull_half_B = 0.54;
   const ObsConfig& o = c.obs;
   t.measured_current = o.measured_current;
+  t.shaft_speeds = o.shaft_speeds;
   t.inv_pos = 1.0 / o.pos_scale;
   t.inv_u = 1.0 / o.u_scale;
   t.inv_v = 1.0 / o.v_scale;

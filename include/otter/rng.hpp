@@ -18,6 +18,7 @@ enum Purpose : std::uint64_t {
   kSensor = 2,      // measurement noise
   kPolicy = 3,      // random actions (tools)
   kCurrent = 4,     // the varying current's process noise (current.model = "gauss-markov")
+  kModel = 6,       // the episode's drawn model ([randomize]); 5 is kept for the sensor faults
   kUser = 100,      // first value free for callers
 };
 
