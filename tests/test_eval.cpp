@@ -652,6 +652,67 @@ TEST(EvalRun, VaryingCurrentChangesTheRunsAndRepeats) {
   EXPECT_GT(differ, 40);
 }
 
+// randomized-model: the grid's 270 episodes under the config's [randomize] strengths.
+TEST(EvalSuites, RandomizedModelIsTheGridUnderDrawnModels) {
+  const TaskConfig cfg;  // randomize off by default
+  const Suite grid = make_suite("current-grid", SuiteOptions{}, cfg);
+  const Suite rnd = make_suite("randomized-model", SuiteOptions{}, cfg);
+  ASSERT_EQ(rnd.episodes.size(), 270u);
+  for (std::size_t i = 0; i < grid.episodes.size(); ++i) {
+    EXPECT_EQ(rnd.episodes[i].init.y0, grid.episodes[i].init.y0);
+    EXPECT_EQ(rnd.episodes[i].init.u0, grid.episodes[i].init.u0);
+    EXPECT_EQ(rnd.episodes[i].init.beta_c, grid.episodes[i].init.beta_c);
+    EXPECT_EQ(rnd.episodes[i].group, grid.episodes[i].group);
+  }
+  EXPECT_TRUE(rnd.randomized_model);
+  EXPECT_FALSE(rnd.varying_current);
+  EXPECT_FALSE(grid.randomized_model);
+  const TaskConfig rc = suite_task_config(rnd, cfg);
+  EXPECT_TRUE(rc.randomize.enabled);
+  EXPECT_EQ(rc.randomize.payload_mass_frac, 0.2);
+  EXPECT_EQ(rc.current.model, CurrentModel::constant);
+  EXPECT_NE(rnd.description.find("payload mass x(1 +- 0.2)"), std::string::npos) << rnd.description;
+  RunConfig over;
+  apply_override(over, "randomize.damping_frac=0.4");
+  EXPECT_EQ(suite_task_config(rnd, over.task).randomize.damping_frac, 0.4);
+  SuiteOptions o;
+  o.current_speed = 0.1;
+  o.current_dir_deg = 180;
+  EXPECT_THROW(make_suite("randomized-model", o, cfg), EvalError);
+  const std::vector<std::string> names = suite_names();
+  EXPECT_NE(std::find(names.begin(), names.end(), "randomized-model"), names.end());
+}
+
+TEST(EvalRun, RandomizedModelChangesTheRunsAndRepeats) {
+  TaskConfig cfg;
+  Suite grid = make_suite("current-grid", SuiteOptions{}, cfg);
+  Suite rnd = make_suite("randomized-model", SuiteOptions{}, cfg);
+  auto strong = [](Suite s) {
+    std::vector<Scenario> keep;
+    for (const Scenario& e : s.episodes)
+      if (e.init.V_c == 0.5) keep.push_back(e);
+    s.episodes = keep;
+    return s;
+  };
+  grid = strong(grid);
+  rnd = strong(rnd);
+  ASSERT_EQ(rnd.episodes.size(), 45u);
+  ScriptedPolicy pol(cfg);
+  RunOptions ro;
+  ro.keep_trajectories = false;
+  const RunResult g = run_suite(cfg, grid, pol, ro), r1 = run_suite(cfg, rnd, pol, ro);
+  ro.threads = 2;
+  const RunResult r2 = run_suite(cfg, rnd, pol, ro);
+  int differ = 0;
+  for (std::size_t i = 0; i < g.episodes.size(); ++i) {
+    differ += g.episodes[i].steps != r1.episodes[i].steps || g.episodes[i].final_x != r1.episodes[i].final_x;
+    EXPECT_EQ(r1.episodes[i].steps, r2.episodes[i].steps);
+    EXPECT_EQ(r1.episodes[i].final_x, r2.episodes[i].final_x);
+    EXPECT_EQ(r1.episodes[i].outcome, r2.episodes[i].outcome);
+  }
+  EXPECT_GT(differ, 40);
+}
+
 // Collisions are reported in every evaluation, ended by them or not: a policy at full ahead into
 // the dock hits it at speed; with dock.collision = "fail" the collision ends the episode.
 TEST(EvalRun, CollisionsAreReportedAndFailWithFail) {

@@ -51,7 +51,7 @@ Scenario t72_start(std::uint64_t seed, int start, double V, double beta_deg, con
 // ---- Suites ----------------------------------------------------------------------------------
 
 std::vector<std::string> suite_names() {
-  return {"thesis-7.1", "thesis-case2", "thesis-7.2", "current-grid", "varying-current", "random"};
+  return {"thesis-7.1", "thesis-case2", "thesis-7.2", "current-grid", "varying-current", "randomized-model", "random"};
 }
 
 TaskConfig suite_task_config(const Suite& suite, const TaskConfig& cfg) {
@@ -60,6 +60,7 @@ TaskConfig suite_task_config(const Suite& suite, const TaskConfig& cfg) {
     c.current.enabled = true;
     c.current.model = CurrentModel::gauss_markov;
   }
+  if (suite.randomized_model) c.randomize.enabled = true;
   try {
     validate(c);
   } catch (const ConfigError& e) {
@@ -118,7 +119,7 @@ Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskCon
     for (const Setting& st : settings)
       for (int k = 1; k <= 9; ++k)
         if (!st.odd_only || k % 2 == 1) s.episodes.push_back(t72_start(opt.seed, k, st.V, st.B, current_group(st.V, st.B)));
-  } else if (name == "current-grid" || name == "varying-current") {
+  } else if (name == "current-grid" || name == "varying-current" || name == "randomized-model") {
     if (given) throw EvalError(name + " sets its own currents; drop --current-speed/--current-dir-deg");
     s.description = "Current grid: V_c in {0, 0.1, ..., 0.5} x beta_c in {120, 150, 180, 210, 240} x the nine "
                     "starts of table 7.2";
@@ -129,6 +130,14 @@ Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskCon
                        fmt("%g", c.speed_sigma) + " m/s, tau " + fmt("%g", c.speed_tau_s) + " s, limit " +
                        fmt("%g", c.speed_limit) + " m/s; direction sigma " + fmt("%g", c.dir_sigma_deg) +
                        " deg, tau " + fmt("%g", c.dir_tau_s) + " s)";
+    }
+    if (name == "randomized-model") {
+      const RandomizeConfig& r = cfg.randomize;
+      s.randomized_model = true;
+      s.description += ", each episode with its own drawn Otter (payload mass x(1 +- " + fmt("%g", r.payload_mass_frac) +
+                       "), payload position +-" + fmt("%g", r.payload_x_m) + " m in x and +-" +
+                       fmt("%g", r.payload_y_m) + " m in y, damping x(1 +- " + fmt("%g", r.damping_frac) +
+                       "), each propeller's thrust x(1 +- " + fmt("%g", r.thrust_frac) + "))";
     }
     for (int iv = 0; iv <= 5; ++iv)
       for (int ib = 0; ib < 5; ++ib) {

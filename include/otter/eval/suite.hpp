@@ -26,8 +26,10 @@ struct Suite {
   std::string description;
   std::vector<Scenario> episodes;
   // The condition the suite runs its episodes under, applied to the task config by
-  // suite_task_config(): varying-current switches current.model to "gauss-markov".
+  // suite_task_config(): varying-current switches current.model to "gauss-markov",
+  // randomized-model switches randomize.enabled on.
   bool varying_current = false;
+  bool randomized_model = false;
 };
 
 // The task config `suite` runs under: `cfg` with the suite's condition applied (validated; the
@@ -51,7 +53,8 @@ std::vector<std::string> suite_names();
 // thesis-7.1 and thesis-case2 have no current unless one is given; thesis-7.2 runs every current
 // setting of the thesis (46 episodes, groups per setting) unless both --current options are given;
 // current-grid ignores them; varying-current is current-grid's 270 episodes under the
-// Gauss-Markov current of cfg's [current] keys. Throws EvalError for an unknown name or a
+// Gauss-Markov current of cfg's [current] keys, randomized-model the same under the model
+// uncertainty of cfg's [randomize] keys (each episode its own drawn Otter). Throws EvalError for an unknown name or a
 // half-given current.
 Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskConfig& cfg);
 
