@@ -330,7 +330,7 @@ void DockingEnv::begin_episode(int i) {
     factors_[i] = f;
     drawn = perturbed_model(model_.p, f);
     md = &drawn;
-    eq = hydrostatic_equilibrium(drawn);
+    eq = hydrostatic_equilibrium(drawn, eq_);  // from the nominal one: fewer Newton steps
     k_pos[0] = model_.p.k_pos * f.thrust_left;
     k_pos[1] = model_.p.k_pos * f.thrust_right;
     const KernelConstants<float> kc = make_kernel_constants<float>(drawn);

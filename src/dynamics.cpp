@@ -58,22 +58,23 @@ KernelConstants<T> make_kernel_constants(const OtterModel& md) {
 
 template <class T>
 void ModelLanes<T>::set_lane(int i, const KernelConstants<T>& k, T k_pos1, T k_neg1, T k_pos2, T k_neg2) {
-  auto put = [&](int f, T x) { v[static_cast<std::size_t>(f) * stride + i] = x; };
+  auto put = [&](int f, T x) { v[index(f, i)] = x; };
   put(kMtot, k.m_tot);
   for (int a = 0; a < 3; ++a) {
     put(kRg + a, k.rg[a]);
-    put(kRp + a, k.rp[a]);
     put(kA3 + a, k.A[3 + a]);
-    for (int b = 0; b < 3; ++b) put(kIg + 3 * a + b, k.Ig[a][b]);
+    for (int b = a; b < 3; ++b) put(kIg + sym3(a, b), k.Ig[a][b]);
   }
-  // Full M^-1 from the kernel's blocks (lon = u, w, q; lat = v, p, r).
+  put(kRp, k.rp[0]);
+  put(kRp + 1, k.rp[1]);
+  // M^-1's upper triangle from the kernel's blocks (lon = u, w, q; lat = v, p, r).
   const int lon[3] = {0, 2, 4}, lat[3] = {1, 3, 5};
   for (int a = 0; a < 3; ++a) {
     for (int b = 0; b < 3; ++b) {
-      put(kMinv + 6 * lon[a] + lon[b], k.Minv_lon[a][b]);
-      put(kMinv + 6 * lat[a] + lat[b], k.Minv_lat[a][b]);
-      put(kMinv + 6 * lon[a] + lat[b], k.Minv_lon_lat[a][b]);
-      put(kMinv + 6 * lat[a] + lon[b], k.Minv_lat_lon[a][b]);
+      if (lon[a] <= lon[b]) put(kMinv + sym6(lon[a], lon[b]), k.Minv_lon[a][b]);
+      if (lat[a] <= lat[b]) put(kMinv + sym6(lat[a], lat[b]), k.Minv_lat[a][b]);
+      if (lon[a] <= lat[b]) put(kMinv + sym6(lon[a], lat[b]), k.Minv_lon_lat[a][b]);
+      if (lat[a] <= lon[b]) put(kMinv + sym6(lat[a], lon[b]), k.Minv_lat_lon[a][b]);
     }
   }
   put(kG33, k.G33);
@@ -102,12 +103,13 @@ inline T thrust(T k_pos, T k_neg, T n_s) {
 // GCC vectorises the lane loop only when it has no runtime inner loop and no select on a runtime
 // bool; the non-finite flag goes through a T array because a uint8_t store in the lane loop would
 // limit the vectors to 16 bytes. Rand: the model constants that a drawn model changes come per lane
-// from ModelLanes (lk = its array at this block, S = its stride) instead of from k; the expressions
+// from ModelLanes (lk = its block's run, S = kBlock) instead of from k; the expressions
 // are the same, so a lane holding k's values gives k's results, and the lon/lat cross blocks of M^-1
 // are added last (exactly nothing when they are zero).
 template <class T, bool instant, int CF, bool Rand>
-void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, const T* __restrict lk, int S) {
+void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, const T* __restrict lk) {
   using ML = ModelLanes<T>;
+  constexpr int S = kBlock;
   T* __restrict px = st.eta[0].data() + base;
   T* __restrict py = st.eta[1].data() + base;
   T* __restrict pz = st.eta[2].data() + base;
@@ -137,16 +139,18 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, c
 #define OTTER_K(field, f) (Rand ? lk[(f) * S + l] : (field))
     const T m_tot = OTTER_K(k.m_tot, ML::kMtot);
     const T rg0 = OTTER_K(k.rg[0], ML::kRg), rg1 = OTTER_K(k.rg[1], ML::kRg + 1), rg2 = OTTER_K(k.rg[2], ML::kRg + 2);
-    const T Ig00 = OTTER_K(k.Ig[0][0], ML::kIg + 0), Ig01 = OTTER_K(k.Ig[0][1], ML::kIg + 1), Ig02 = OTTER_K(k.Ig[0][2], ML::kIg + 2);
-    const T Ig10 = OTTER_K(k.Ig[1][0], ML::kIg + 3), Ig11 = OTTER_K(k.Ig[1][1], ML::kIg + 4), Ig12 = OTTER_K(k.Ig[1][2], ML::kIg + 5);
-    const T Ig20 = OTTER_K(k.Ig[2][0], ML::kIg + 6), Ig21 = OTTER_K(k.Ig[2][1], ML::kIg + 7), Ig22 = OTTER_K(k.Ig[2][2], ML::kIg + 8);
+    const T Ig00 = OTTER_K(k.Ig[0][0], ML::kIg + ML::sym3(0, 0)), Ig01 = OTTER_K(k.Ig[0][1], ML::kIg + ML::sym3(0, 1));
+    const T Ig02 = OTTER_K(k.Ig[0][2], ML::kIg + ML::sym3(0, 2)), Ig10 = OTTER_K(k.Ig[1][0], ML::kIg + ML::sym3(1, 0));
+    const T Ig11 = OTTER_K(k.Ig[1][1], ML::kIg + ML::sym3(1, 1)), Ig12 = OTTER_K(k.Ig[1][2], ML::kIg + ML::sym3(1, 2));
+    const T Ig20 = OTTER_K(k.Ig[2][0], ML::kIg + ML::sym3(2, 0)), Ig21 = OTTER_K(k.Ig[2][1], ML::kIg + ML::sym3(2, 1));
+    const T Ig22 = OTTER_K(k.Ig[2][2], ML::kIg + ML::sym3(2, 2));
     const T A3 = OTTER_K(k.A[3], ML::kA3), A4 = OTTER_K(k.A[4], ML::kA3 + 1), A5 = OTTER_K(k.A[5], ML::kA3 + 2);
     const T G33 = OTTER_K(k.G33, ML::kG33), G44 = OTTER_K(k.G44, ML::kG44);
     const T D0 = OTTER_K(k.D[0], ML::kD), D1 = OTTER_K(k.D[1], ML::kD + 1), D2 = OTTER_K(k.D[2], ML::kD + 2);
     const T D3 = OTTER_K(k.D[3], ML::kD + 3), D4 = OTTER_K(k.D[4], ML::kD + 4), D5 = OTTER_K(k.D[5], ML::kD + 5);
     const T yaw_nl_D66 = OTTER_K(k.yaw_nl_D66, ML::kYawNl);
     const T mp_g = OTTER_K(k.mp_g, ML::kMpG);
-    const T rp0 = OTTER_K(k.rp[0], ML::kRp), rp1 = OTTER_K(k.rp[1], ML::kRp + 1), rp2 = OTTER_K(k.rp[2], ML::kRp + 2);
+    const T rp0 = OTTER_K(k.rp[0], ML::kRp), rp1 = OTTER_K(k.rp[1], ML::kRp + 1), rp2 = k.rp[2];
     const T kp1 = OTTER_K(k.k_pos, ML::kKpos1), kn1 = OTTER_K(k.k_neg, ML::kKneg1);
     const T kp2 = OTTER_K(k.k_pos, ML::kKpos2), kn2 = OTTER_K(k.k_neg, ML::kKneg2);
     const T cf_const = OTTER_K(k.cf_const, ML::kCf);
@@ -237,7 +241,7 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, c
 
     // nu_dot = nu_c_dot + M^-1 sum, with M^-1 in its (u,w,q) and (v,p,r) blocks.
     // M^-1 entry (i, j) of the full 6x6 (u, v, w, p, q, r order): shared or this lane's.
-#define OTTER_MI(blk, a, b, i, j) OTTER_K(k.blk[a][b], ML::kMinv + 6 * (i) + (j))
+#define OTTER_MI(blk, a, b, i, j) OTTER_K(k.blk[a][b], ML::kMinv + ML::sym6(i, j))
     const T udot_l = OTTER_MI(Minv_lon, 0, 0, 0, 0) * s0 + OTTER_MI(Minv_lon, 0, 1, 0, 2) * s2 + OTTER_MI(Minv_lon, 0, 2, 0, 4) * s4;
     const T wdot_l = OTTER_MI(Minv_lon, 1, 0, 2, 0) * s0 + OTTER_MI(Minv_lon, 1, 1, 2, 2) * s2 + OTTER_MI(Minv_lon, 1, 2, 2, 4) * s4;
     const T qdot_l = OTTER_MI(Minv_lon, 2, 0, 4, 0) * s0 + OTTER_MI(Minv_lon, 2, 1, 4, 2) * s2 + OTTER_MI(Minv_lon, 2, 2, 4, 4) * s4;
@@ -247,7 +251,7 @@ void step_block(const KernelConstants<T>& k, BatchState<T>& st, int base, T h, c
     T udot, wdot, qdot, vdot, pdot, rdot;
     if constexpr (Rand) {
       // The cross blocks (a payload off the centreline couples surge/heave/pitch with sway/roll/yaw).
-#define OTTER_X(i, j) lk[(ML::kMinv + 6 * (i) + (j)) * S + l]
+#define OTTER_X(i, j) lk[(ML::kMinv + ML::sym6(i, j)) * S + l]
       const T udot_x = OTTER_X(0, 1) * s1 + OTTER_X(0, 3) * s3 + OTTER_X(0, 5) * s5;
       const T wdot_x = OTTER_X(2, 1) * s1 + OTTER_X(2, 3) * s3 + OTTER_X(2, 5) * s5;
       const T qdot_x = OTTER_X(4, 1) * s1 + OTTER_X(4, 3) * s3 + OTTER_X(4, 5) * s5;
@@ -317,18 +321,17 @@ void step_blocks_impl(const KernelConstants<T>& k, BatchState<T>& st, const Step
   const int sub = std::max(1, opts.substeps);
   const T h = static_cast<T>(opts.h / sub);
   const bool instant = opts.propeller == PropellerModel::instant;
-  const int S = Rand ? lanes->stride : 0;
   for (int b = b0; b < b1; ++b) {
     std::fill_n(st.nonfinite.data() + b * kBlock, kBlock, std::uint8_t(0));
     const int base = b * kBlock;
-    const T* lk = Rand ? lanes->v.data() + base : nullptr;
+    const T* lk = Rand ? lanes->v.data() + static_cast<std::size_t>(b) * (ModelLanes<T>::kNumFields * kBlock) : nullptr;
     for (int s = 0; s < sub; ++s) {
       if (k.cf_n == kDefaultStrips) {
-        if (instant) step_block<T, true, kDefaultStrips, Rand>(k, st, base, h, lk, S);
-        else step_block<T, false, kDefaultStrips, Rand>(k, st, base, h, lk, S);
+        if (instant) step_block<T, true, kDefaultStrips, Rand>(k, st, base, h, lk);
+        else step_block<T, false, kDefaultStrips, Rand>(k, st, base, h, lk);
       } else {
-        if (instant) step_block<T, true, 0, Rand>(k, st, base, h, lk, S);
-        else step_block<T, false, 0, Rand>(k, st, base, h, lk, S);
+        if (instant) step_block<T, true, 0, Rand>(k, st, base, h, lk);
+        else step_block<T, false, 0, Rand>(k, st, base, h, lk);
       }
     }
   }
@@ -338,7 +341,7 @@ template <class T>
 void step_blocks(const KernelConstants<T>& k, BatchState<T>& st, const StepOptions& opts, int b0, int b1,
                  const ModelLanes<T>* lanes) {
   if (lanes) {
-    if (lanes->stride < st.padded() || lanes->v.size() != static_cast<std::size_t>(ModelLanes<T>::kNumFields) * lanes->stride)
+    if (lanes->padded < st.padded() || lanes->v.size() != static_cast<std::size_t>(ModelLanes<T>::kNumFields) * lanes->padded)
       throw std::invalid_argument("step_blocks: ModelLanes not sized for this batch");
     step_blocks_impl<T, true>(k, st, opts, b0, b1, lanes);
   } else {
@@ -468,9 +471,10 @@ Derivatives derivatives_reference(const OtterModel& md, const VesselState& s, co
   return d;
 }
 
-Equilibrium hydrostatic_equilibrium(const OtterModel& md) {
-  // Solve F(z, phi, theta) = rows (z, phi, theta) of [g_0(eta) - G eta] = 0 by Newton's method
-  // with a finite-difference Jacobian, from the linear solution at level attitude.
+namespace {
+// Solve F(z, phi, theta) = rows (z, phi, theta) of [g_0(eta) - G eta] = 0 by Newton's method with a
+// finite-difference Jacobian from e0.
+Equilibrium solve_equilibrium(const OtterModel& md, const Vec3& e0) {
   auto F = [&](const Vec3& e) {
     Vec6 eta = Vec6::Zero();
     eta(2) = e(0);
@@ -479,21 +483,54 @@ Equilibrium hydrostatic_equilibrium(const OtterModel& md) {
     const Vec6 r = payload_g0(md, e(1), e(2), 0.0) - md.G * eta;
     return Vec3(r(2), r(3), r(4));
   };
-  Vec3 e = Vec3::Zero();
-  for (int it = 0; it < 50; ++it) {
-    const Vec3 f = F(e);
-    if (f.norm() < 1e-12) return {e(0), e(1), e(2)};
+  auto jacobian = [&](const Vec3& e) {
     Mat3 J;
     for (int j = 0; j < 3; ++j) {
       Vec3 de = Vec3::Zero();
       de(j) = 1e-7;
       J.col(j) = (F(e + de) - F(e - de)) / 2e-7;
     }
-    e -= J.fullPivLu().solve(f);
+    return J;
+  };
+  Vec3 e = e0;
+  for (int it = 0; it < 50; ++it) {
+    const Vec3 f = F(e);
+    if (f.norm() < 1e-12) return {e(0), e(1), e(2)};
+    e -= jacobian(e).fullPivLu().solve(f);
     if (!e.allFinite()) break;
   }
   if (F(e).norm() < 1e-9) return {e(0), e(1), e(2)};
   throw std::runtime_error("hydrostatic_equilibrium: Newton did not converge");
+}
+}  // namespace
+
+Equilibrium hydrostatic_equilibrium(const OtterModel& md) { return solve_equilibrium(md, Vec3::Zero()); }
+
+Equilibrium hydrostatic_equilibrium(const OtterModel& md, const Equilibrium& start) {
+  // Newton's method with the analytic Jacobian (one evaluation of F and J per step; this runs at
+  // every episode start of a randomised env): F(z, phi, theta) = rows (z, phi, theta) of
+  // g_0 - G eta, with f_p = W [-s_theta, c_theta s_phi, c_theta c_phi], W = m_p g, and
+  // g_0 = [f_p ; rp x f_p] (§4.4).
+  const double W = md.p.mp * md.p.g, rp0 = md.p.rp(0), rp1 = md.p.rp(1), rp2 = md.p.rp(2);
+  const Mat3 Gs = md.G.block<3, 3>(2, 2);
+  Vec3 e(start.z, start.phi, start.theta);
+  for (int it = 0; it < 50; ++it) {
+    const double sf = std::sin(e(1)), cf = std::cos(e(1)), st = std::sin(e(2)), ct = std::cos(e(2));
+    const double f0 = -W * st, f1 = W * ct * sf, f2 = W * ct * cf;
+    const Vec3 F = Vec3(f2, rp1 * f2 - rp2 * f1, rp2 * f0 - rp0 * f2) - Gs * e;
+    if (F.norm() < 1e-12) return {e(0), e(1), e(2)};
+    // d f / d phi and d f / d theta (f0 does not depend on phi).
+    const double f1_p = W * ct * cf, f1_t = -W * st * sf, f2_p = -W * ct * sf, f2_t = -W * st * cf, f0_t = -W * ct;
+    Mat3 J;
+    J << 0, f2_p, f2_t,                                  //
+        0, rp1 * f2_p - rp2 * f1_p, rp1 * f2_t - rp2 * f1_t,  //
+        0, -rp0 * f2_p, rp2 * f0_t - rp0 * f2_t;
+    J -= Gs;
+    e -= J.partialPivLu().solve(F);
+    if (!e.allFinite()) break;
+  }
+  // Not converged from this start: the general solver from level attitude.
+  return hydrostatic_equilibrium(md);
 }
 
 }  // namespace otter

@@ -122,6 +122,27 @@ TEST(ModelRandomization, PerturbedModelRecomputesTheDerivedConstants) {
   EXPECT_EQ(m.n_min, n.n_min);
 }
 
+// The episode start's equilibrium of a drawn model (analytic Newton from the nominal one) is the
+// general solver's, and the nominal start is returned as it is.
+TEST(ModelRandomization, DrawnEquilibriumFromTheNominalOne) {
+  const OtterParams p;
+  const OtterModel nominal = make_model(p);
+  const Equilibrium e0 = hydrostatic_equilibrium(nominal);
+  const Equilibrium same = hydrostatic_equilibrium(nominal, e0);
+  EXPECT_EQ(same.z, e0.z);
+  EXPECT_EQ(same.theta, e0.theta);
+  for (const ModelFactors& f : {ModelFactors{1.2, 0.1, 0.05, 1, 1, 1}, ModelFactors{0.8, -0.1, -0.05, 1, 1, 1},
+                                ModelFactors{1.0, 0.0, 0.5, 1, 1, 1}}) {
+    const OtterModel md = perturbed_model(p, f);
+    const Equilibrium a = hydrostatic_equilibrium(md), b = hydrostatic_equilibrium(md, e0);
+    EXPECT_NEAR(a.z, b.z, 1e-10);
+    EXPECT_NEAR(a.phi, b.phi, 1e-10);
+    EXPECT_NEAR(a.theta, b.theta, 1e-10);
+  }
+  // A payload to starboard heels her to starboard (phi > 0).
+  EXPECT_GT(hydrostatic_equilibrium(perturbed_model(p, ModelFactors{1, 0, 0.05, 1, 1, 1}), e0).phi, 0.0);
+}
+
 // The per-lane kernel against the dense reference of the drawn model (one vessel, a general
 // state): the closed form with per-lane constants is the spec's matrix form.
 TEST(ModelRandomization, PerLaneKernelMatchesTheDenseReferenceOfTheDrawnModel) {

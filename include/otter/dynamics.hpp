@@ -35,9 +35,10 @@ template <class T>
 KernelConstants<T> make_kernel_constants(const OtterModel& model);
 
 // Per-vessel model constants for model uncertainty ([randomize], docs/docking-task.md §12): the
-// KernelConstants that a drawn model changes, one array per constant over the padded batch,
-// field-major: value f of vessel i at v[f * stride + i] (stride = padded batch size, a multiple of
-// kBlock). The kernel reads these per lane instead of the shared KernelConstants, and then also
+// KernelConstants that a drawn model changes, structure of arrays within each block of kBlock
+// vessels: value f of vessel i at v[(i / kBlock) kNumFields kBlock + f kBlock + i % kBlock], so a
+// block's constants are one contiguous run of kNumFields x kBlock values (the kernel reads one
+// stream, not one per constant). The kernel reads these per lane instead of the shared KernelConstants, and then also
 // applies the lon/lat cross blocks of M^-1 (a payload off the centreline couples them). Mutable
 // per-episode data (the model stays read-only); set a lane with set_lane().
 template <class T>
@@ -45,27 +46,35 @@ struct ModelLanes {
   enum Field : int {
     kMtot = 0,              // m_tot [kg]
     kRg = 1,                // rg[3] [m]
-    kIg = 4,                // Ig[3][3] row-major [kg m^2]
-    kA3 = 13,               // A[3..5]: inertia-based added mass (A[0..2] use the hull mass only)
-    kMinv = 16,             // M^-1, full 6x6 row-major, (u, v, w, p, q, r) order
-    kG33 = 52, kG44 = 53,   // G(3,3), G(4,4) (roll, pitch restoring; the heave terms stay)
-    kD = 54,                // D[6]
-    kYawNl = 60,            // yaw_nl * D66
-    kMpG = 61,              // m_p g [N]
-    kRp = 62,               // rp[3] [m]
-    kKpos1 = 65, kKneg1 = 66, kKpos2 = 67, kKneg2 = 68,  // thrust coefficients, left and right
-    kCf = 69,               // cross-flow constant 0.5 rho_cf T Cd_2D dx (the draft follows m_tot)
-    kNumFields = 70
+    kIg = 4,                // Ig, symmetric: upper triangle row by row (sym3) [kg m^2]
+    kA3 = 10,               // A[3..5]: inertia-based added mass (A[0..2] use the hull mass only)
+    kMinv = 13,             // M^-1, symmetric 6x6 in (u, v, w, p, q, r) order: upper triangle (sym6)
+    kG33 = 34, kG44 = 35,   // G(3,3), G(4,4) (roll, pitch restoring; the heave terms stay)
+    kD = 36,                // D[6]
+    kYawNl = 42,            // yaw_nl * D66
+    kMpG = 43,              // m_p g [N]
+    kRp = 44,               // rp[0], rp[1] [m] (the payload's height rp[2] is not drawn)
+    kKpos1 = 46, kKneg1 = 47, kKpos2 = 48, kKneg2 = 49,  // thrust coefficients, left and right
+    kCf = 50,               // cross-flow constant 0.5 rho_cf T Cd_2D dx (the draft follows m_tot)
+    kNumFields = 51
   };
-  int stride = 0;
+  // Index of entry (i, j) of a symmetric 3x3 or 6x6 matrix in its upper triangle.
+  static constexpr int sym3(int i, int j) { return i <= j ? i * 3 - i * (i - 1) / 2 + (j - i) : sym3(j, i); }
+  static constexpr int sym6(int i, int j) { return i <= j ? i * 6 - i * (i - 1) / 2 + (j - i) : sym6(j, i); }
+  int padded = 0;  // vessels (a multiple of kBlock)
   AlignedVector<T> v;
-  void resize(int padded) {
-    stride = padded;
-    v.assign(static_cast<std::size_t>(kNumFields) * padded, T(0));
+  void resize(int padded_vessels) {
+    padded = padded_vessels;
+    v.assign(static_cast<std::size_t>(kNumFields) * padded_vessels, T(0));
   }
-  T get(int f, int i) const { return v[static_cast<std::size_t>(f) * stride + i]; }
+  static std::size_t index(int f, int i) {
+    return static_cast<std::size_t>(i / kBlock) * (kNumFields * kBlock) + static_cast<std::size_t>(f) * kBlock + i % kBlock;
+  }
+  T get(int f, int i) const { return v[index(f, i)]; }
   // Vessel i gets k's model constants with per-propeller thrust coefficients (k_pos1, k_neg1) for
-  // the left and (k_pos2, k_neg2) for the right propeller.
+  // the left and (k_pos2, k_neg2) for the right propeller. Ig and M^-1 are stored once per pair
+  // (i, j), i <= j (M = M^T, so M^-1 is symmetric; its float entries are, bit for bit, for the
+  // nominal model) and k.rp[2] must be the shared model's (it is: the payload height is not drawn).
   void set_lane(int i, const KernelConstants<T>& k, T k_pos1, T k_neg1, T k_pos2, T k_neg2);
 };
 
@@ -116,6 +125,10 @@ struct Equilibrium {
   double z, phi, theta;
 };
 Equilibrium hydrostatic_equilibrium(const OtterModel& model);
+// The same from the guess `start` (the nominal model's equilibrium for a drawn model), by Newton's
+// method with the analytic Jacobian (cheap: it runs at every episode start with [randomize]); a
+// start that already solves it to 1e-12 is returned as it is. Falls back to the overload above.
+Equilibrium hydrostatic_equilibrium(const OtterModel& model, const Equilibrium& start);
 
 // Thrust of one propeller [N] for shaft speed n [rad/s], after clamping to [n_min, n_max] (§4.5).
 double propeller_thrust(const OtterModel& model, double n);
