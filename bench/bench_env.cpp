@@ -9,6 +9,10 @@
 //   BM_EnvStepRealism  BM_EnvStep with the dock's body tested (dock.collision = "report") and the
 //                  Gauss-Markov current (current.model = "gauss-markov"), docs/docking-task.md
 //                  §3 and §8: what the two cost when they are on (off, BM_EnvStep, they cost nothing)
+//   BM_EnvStepRandomized  BM_EnvStep with model uncertainty ([randomize] enabled at its default
+//                  strengths, §12): the kernel reads each env's model constants per lane, and every
+//                  episode start draws a model (make_model, M^-1, the hydrostatic equilibrium).
+//                  Issue #14 allows at most 1.3 x BM_EnvStep's time.
 //
 //   ./bench_env --benchmark_filter='N:4096/' --benchmark_repetitions=3
 //
@@ -57,6 +61,12 @@ void BM_EnvStepRealism(benchmark::State& state) {
   step_env<DockingEnv>(state, cfg);
 }
 
+void BM_EnvStepRandomized(benchmark::State& state) {
+  TaskConfig cfg = bench::case3_config();
+  cfg.randomize.enabled = true;
+  step_env<DockingEnv>(state, cfg);
+}
+
 }  // namespace
 
 BENCHMARK(BM_EnvStep)
@@ -69,5 +79,6 @@ BENCHMARK(BM_EnvStepAoS)
     ->UseRealTime();
 
 BENCHMARK(BM_EnvStepRealism)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
+BENCHMARK(BM_EnvStepRandomized)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 
 BENCHMARK_MAIN();
