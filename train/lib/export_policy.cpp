@@ -69,6 +69,12 @@ otter_policy::PolicyData export_policy(DeterministicPolicy& policy, const std::s
     throw CheckpointError("checkpoint '" + source + "': the network takes " + std::to_string(spec.obs_dim) +
                           " observations, its stored config '" + cfg.task.name + "' gives " +
                           std::to_string(t.obs_dim()));
+  // The embedded library builds x1 / x2 from a Measurement; it has no shaft speeds to append.
+  if (t.shaft_speeds)
+    throw CheckpointError("checkpoint '" + source + "': its config '" + cfg.task.name +
+                          "' observes the shaft speeds (obs.shaft_speeds = true), which the embedded "
+                          "policy format (version " + std::to_string(otter_policy::kFormatVersion) +
+                          ") does not carry");
   otter_policy::ObsConstants& c = d.obs;
   c.control_period_s = t.h;
   c.max_steps = static_cast<std::uint32_t>(t.max_steps);
