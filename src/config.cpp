@@ -92,7 +92,21 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(sensors, sigma_current_speed, nonneg);
   OTTER_F(sensors, sigma_current_dir_deg, nonneg);
 
+  OTTER_F(faults, enabled, any);
+  OTTER_F(faults, pos_dropout_rate, nonneg);
+  OTTER_F(faults, pos_dropout_mean_s, positive);
+  OTTER_F(faults, pos_outlier_prob, unit);
+  OTTER_F(faults, pos_outlier_size, nonneg);
+  OTTER_F(faults, pos_bias_sigma, nonneg);
+  OTTER_F(faults, pos_delay_steps, nonneg);
+  OTTER_F(faults, psi_freeze_rate, nonneg);
+  OTTER_F(faults, psi_freeze_mean_s, positive);
+  OTTER_F(faults, dvl_dropout_rate, nonneg);
+  OTTER_F(faults, dvl_dropout_mean_s, positive);
+  OTTER_F(faults, dvl_dropout, any);
+
   OTTER_F(obs, measured_current, any);
+  OTTER_F(obs, valid_flags, any);
   OTTER_F(obs, pos_scale, positive);
   OTTER_F(obs, u_scale, positive);
   OTTER_F(obs, v_scale, positive);
@@ -219,10 +233,11 @@ static_assert(sizeof(WorldConfig) == 7 * 8, "update visit_task()");
 static_assert(sizeof(InitConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(CurrentConfig) == 11 * 8, "update visit_task()");
 static_assert(sizeof(SensorConfig) == 8 * 8, "update visit_task()");
+static_assert(sizeof(FaultConfig) == 12 * 8, "update visit_task()");
 static_assert(sizeof(ObsConfig) == 9 * 8, "update visit_task()");
 static_assert(sizeof(RewardConfig) == 21 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
-static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 72 + 168 + 64, "update visit_task()");
+static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 96 + 72 + 168 + 64, "update visit_task()");
 static_assert(sizeof(PPOConfig) == 240, "update visit_learner()");
 static_assert(sizeof(TrainConfig) == 80, "update visit_learner()");
 static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");
@@ -274,6 +289,7 @@ std::string format_value(const std::string& x) { return quote(x); }
 std::string format_value(PropellerModel x) { return quote(to_string(x)); }
 std::string format_value(CurrentModel x) { return quote(to_string(x)); }
 std::string format_value(CollisionMode x) { return quote(to_string(x)); }
+std::string format_value(DvlDropoutMode x) { return quote(to_string(x)); }
 std::string format_value(const std::vector<int>& x) {
   std::string s = "[";
   for (std::size_t i = 0; i < x.size(); ++i) s += (i ? ", " : "") + std::to_string(x[i]);
@@ -367,6 +383,13 @@ void read(const toml::node& n, CollisionMode& out) {
   for (CollisionMode m : {CollisionMode::off, CollisionMode::report, CollisionMode::fail})
     if (s == to_string(m)) { out = m; return; }
   throw BadValue{"expected \"off\", \"report\" or \"fail\", got " + quote(s)};
+}
+void read(const toml::node& n, DvlDropoutMode& out) {
+  std::string s;
+  read(n, s);
+  for (DvlDropoutMode m : {DvlDropoutMode::hold, DvlDropoutMode::zero})
+    if (s == to_string(m)) { out = m; return; }
+  throw BadValue{"expected \"hold\" or \"zero\", got " + quote(s)};
 }
 void read(const toml::node& n, std::vector<int>& out) {
   auto* a = n.as_array();
@@ -556,6 +579,10 @@ struct Checker {
     if (m != CollisionMode::off && m != CollisionMode::report && m != CollisionMode::fail)
       fail(key, "invalid collision mode " + std::to_string(static_cast<int>(m)));
   }
+  void operator()(const char* key, Rule, DvlDropoutMode m) const {
+    if (m != DvlDropoutMode::hold && m != DvlDropoutMode::zero)
+      fail(key, "invalid DVL dropout mode " + std::to_string(static_cast<int>(m)));
+  }
   void operator()(const char* key, Rule rule, const std::vector<int>& v) const {
     if (rule != Rule::layers) return;
     if (v.empty()) fail(key, "must list at least one hidden layer size");
@@ -602,6 +629,10 @@ struct Checker {
     OTTER_R(dock.u_min, le, dock.u_max);
     // The varying current starts at its draw, which must lie within its saturation.
     if (c.current.model == CurrentModel::gauss_markov) OTTER_R(current.speed_max, le, current.speed_limit);
+    // The delay line is a ring buffer per env of pos_delay_steps + 1 positions.
+    if (c.faults.pos_delay_steps > kMaxFaultDelaySteps)
+      fail("faults.pos_delay_steps", "must be <= " + std::to_string(kMaxFaultDelaySteps) + " (got " +
+                                         std::to_string(c.faults.pos_delay_steps) + ")");
 #undef OTTER_R
   }
 
@@ -701,6 +732,14 @@ const char* to_string(CurrentModel m) {
   switch (m) {
     case CurrentModel::constant: return "constant";
     case CurrentModel::gauss_markov: return "gauss-markov";
+  }
+  return "invalid";
+}
+
+const char* to_string(DvlDropoutMode m) {
+  switch (m) {
+    case DvlDropoutMode::hold: return "hold";
+    case DvlDropoutMode::zero: return "zero";
   }
   return "invalid";
 }

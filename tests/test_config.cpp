@@ -539,6 +539,7 @@ TEST(RoundTrip, EveryKeyIsComparedAndRoundTripsExactly) {
       else if (key == "sim.propeller") value = "\"lag\"";
       else if (key == "current.model") value = "\"gauss-markov\"";
       else if (key == "dock.collision") value = "\"fail\"";
+      else if (key == "faults.dvl_dropout") value = "\"zero\"";
       else if (ends(".activation")) value = n.as_string()->get() == "relu" ? "\"tanh\"" : "\"relu\"";
       else if (ends(".noise")) value = "\"param\"";
       else if (key == "train.algo") value = algo == "td3" ? "\"ddpg\"" : "\"td3\"";

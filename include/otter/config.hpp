@@ -27,6 +27,10 @@ enum class CurrentModel { constant, gauss_markov };
 // collisions recorded (DockingEnv::contact()), the episode goes on. "fail": a collision also ends
 // the episode as a failure (Outcome::collision) with reward.fail_penalty.
 enum class CollisionMode { off, report, fail };
+// [faults] dvl_dropout: what the DVL's outputs (u, v and the measured current) read during an
+// outage: "hold" (the last valid measurement) or "zero" (u = v = V_c = 0, beta_c at the observation's
+// centre, so that its observed value is 0).
+enum class DvlDropoutMode { hold, zero };
 
 // [sim]: how the physics is stepped.
 struct SimConfig {
@@ -87,12 +91,51 @@ struct SensorConfig {
   double sigma_current_dir_deg = 0.0;   // measured current direction [deg]
 };
 
+// [faults]: sensor faults on top of the white noise of [sensors] (docs/docking-task.md §4a). Off by
+// default (the thesis). Each kind is a small per-env, per-episode process drawn from the env's
+// counter-based stream (seed, env, episode, rng::kFaults), so faults are as reproducible as the
+// noise; only the measurements change, never the true state the reward and the outcome use.
+// Rates are per second, probabilities per measurement (one measurement per control step h); a
+// rate or a probability of 0 turns its kind off. Outages are two-state Markov chains: onset with
+// probability 1 - exp(-rate h) per valid step, recovery with 1 - exp(-h / mean_s) per faulty step
+// (geometric durations of mean about mean_s; the long-run faulty fraction is about
+// rate mean_s / (1 + rate mean_s), independent of h). No fault begins at an episode's step 0.
+constexpr int kMaxFaultDelaySteps = 100;  // faults.pos_delay_steps <= this
+struct FaultConfig {
+  bool enabled = false;
+  // GNSS dropout: the position (x, y) holds the last valid measurement during an outage.
+  double pos_dropout_rate = 0.02;    // outage onsets per second of valid fix [1/s]
+  double pos_dropout_mean_s = 3.0;   // mean outage [s]
+  // GNSS outliers: a valid position measurement is, with this probability, off by exactly
+  // pos_outlier_size metres in a uniformly random direction (one step; not held by a dropout).
+  double pos_outlier_prob = 0.002;   // per measurement [0, 1]
+  double pos_outlier_size = 5.0;     // [m]
+  // GNSS bias: a random walk per axis, b(t + h) = b(t) + sigma sqrt(h) z, b = 0 at step 0, so that
+  // its standard deviation is sigma sqrt(t) whatever h.
+  double pos_bias_sigma = 0.02;      // [m / sqrt(s)]
+  // Latency: the position measured pos_delay_steps control steps earlier (the first one until the
+  // episode has that many), noise, bias and outliers added on delivery.
+  int pos_delay_steps = 2;           // [control steps], 0 ... 100
+  // Frozen heading (a stuck compass, undetected): psi holds its last value during a freeze.
+  double psi_freeze_rate = 0.01;     // [1/s]
+  double psi_freeze_mean_s = 5.0;    // [s]
+  // DVL loss of bottom lock: u, v and the measured current are held or zeroed (dvl_dropout).
+  double dvl_dropout_rate = 0.01;    // [1/s]
+  double dvl_dropout_mean_s = 10.0;  // [s]
+  DvlDropoutMode dvl_dropout = DvlDropoutMode::hold;
+};
+
 // [obs]: observation layout and fixed scaling into about [-1, 1] (§5).
 // x1 = [x~/pos_scale, y~/pos_scale, e_psi/pi, u/u_scale, v/v_scale, r/r_scale, e_d/e_d_scale,
 //       2 n / n_max - 1]; x2 = x1 + [V_c/current_speed_scale,
 //       (beta_c - current_dir_center_deg)/current_dir_scale_deg].
+// valid_flags = true appends two flags to either: [position valid, DVL valid], each 1 while the
+// sensor delivers and 0 during a [faults] dropout (always 1 without faults), so obs_dim is 8 + 2
+// or 10 + 2. Receivers report these (no fix, no bottom lock); stuck headings, outliers, bias and
+// latency are not flagged, as real sensors do not flag them.
 struct ObsConfig {
   bool measured_current = true;    // x2 (true) or x1 (false)
+  bool valid_flags = false;        // append [position valid, DVL valid]
   double pos_scale = 10.0;         // [m]
   double u_scale = 2.0;            // [m/s]
   double v_scale = 1.0;            // [m/s]
@@ -151,6 +194,7 @@ struct TaskConfig {
   InitConfig init;
   CurrentConfig current;
   SensorConfig sensors;
+  FaultConfig faults;
   ObsConfig obs;
   RewardConfig reward;
   DockConfig dock;
@@ -312,6 +356,7 @@ inline bool operator!=(const RunConfig& a, const RunConfig& b) { return !(a == b
 const char* to_string(PropellerModel p);
 const char* to_string(CurrentModel m);   // "constant", "gauss-markov"
 const char* to_string(CollisionMode m);  // "off", "report", "fail"
+const char* to_string(DvlDropoutMode m); // "hold", "zero"
 
 // The learner's per-control-step discount, GAE lambda and initial log-std for a control period
 // h [s] (ppo.time_base_s).
