@@ -9,6 +9,8 @@
 //   BM_EnvStepRealism  BM_EnvStep with the dock's body tested (dock.collision = "report") and the
 //                  Gauss-Markov current (current.model = "gauss-markov"), docs/docking-task.md
 //                  §3 and §8: what the two cost when they are on (off, BM_EnvStep, they cost nothing)
+//   BM_EnvStepFaults  BM_EnvStep with every sensor fault on at its default strength and the
+//                  validity flags ([faults], obs.valid_flags; docs/docking-task.md §4a)
 //
 //   ./bench_env --benchmark_filter='N:4096/' --benchmark_repetitions=3
 //
@@ -57,6 +59,13 @@ void BM_EnvStepRealism(benchmark::State& state) {
   step_env<DockingEnv>(state, cfg);
 }
 
+void BM_EnvStepFaults(benchmark::State& state) {
+  TaskConfig cfg = bench::case3_config();
+  cfg.faults.enabled = true;
+  cfg.obs.valid_flags = true;
+  step_env<DockingEnv>(state, cfg);
+}
+
 }  // namespace
 
 BENCHMARK(BM_EnvStep)
@@ -69,5 +78,6 @@ BENCHMARK(BM_EnvStepAoS)
     ->UseRealTime();
 
 BENCHMARK(BM_EnvStepRealism)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
+BENCHMARK(BM_EnvStepFaults)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 
 BENCHMARK_MAIN();

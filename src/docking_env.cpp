@@ -8,7 +8,8 @@
 //   4. rare scalar pass over flagged lanes only: outcomes within float rounding of a success
 //      threshold are re-decided with the double reference functions (task::docked, ...), and
 //      the final observation of diverged envs is kept
-//   5. observations: counter-based sensor noise (Box–Muller in float), scaling         [lanes]
+//   5. observations: counter-based sensor noise (Box–Muller in float), with [faults] on the
+//      fault processes (delay line, dropouts, outliers, bias, frozen heading), scaling  [lanes]
 //   6. rare scalar pass over ended envs: final_obs, episode stats, autoreset (begin_episode),
 //      then the block's observations again for the new episodes                         [lanes]
 // "[lanes]" parts are `#pragma omp simd` loops over the kBlock lanes of structure-of-arrays data
@@ -47,11 +48,34 @@ const char* reward_term_name(int term) {
   return term >= 0 && term < kNumRewardTerms ? names[term] : "unknown";
 }
 
+const char* fault_kind_name(int kind) {
+  static const char* names[kNumFaultKinds] = {"pos_dropout", "pos_outlier", "psi_frozen", "dvl_dropout"};
+  return kind >= 0 && kind < kNumFaultKinds ? names[kind] : "unknown";
+}
+
+const FaultRecord DockingEnv::kNoFaults{};
+
+namespace detail {
+// Measured and scaled observations of one block, SoA rows out[j * kBlock + l].
+struct ObsArgs {
+  const float *x, *y, *psi, *u, *v, *r, *Vc, *beta;
+  const std::int32_t* steps;
+  const std::uint64_t* key;
+  const float* step_obs;  // 2 n / n_max - 1 by n
+  const float* sigma;     // 8 sensor sigmas
+};
+}  // namespace detail
+using detail::ObsArgs;
+
 namespace {
 // Sensor noise: 4 draws per observation, each giving two normals (x, y), (psi, u), (v, r),
 // (V_c, beta_c); draw counter = kDrawsPerObs * n + k for the observation at step n.
 constexpr std::uint64_t kDrawsPerObs = 4;
-constexpr int kMaxObs = 10;
+constexpr int kMaxObs = 12;  // x2 + 2 validity flags
+// Sensor faults: 4 draws per observation from the episode's kFaults stream, draw counter
+// kFaultDrawsPerObs * n + k: (dropout, freeze) and (DVL, outlier) uniforms, the outlier's
+// direction, two normals for the bias's random walk.
+constexpr std::uint64_t kFaultDrawsPerObs = 4;
 
 // Lane flags of the task pass.
 constexpr std::int32_t kFlagNear = 1;   // success decision within float rounding of a threshold
@@ -64,17 +88,26 @@ constexpr std::int32_t kOutLimit = static_cast<std::int32_t>(Outcome::step_limit
 constexpr std::int32_t kOutDiverged = static_cast<std::int32_t>(Outcome::diverged);
 constexpr std::int32_t kOutCollision = static_cast<std::int32_t>(Outcome::collision);
 
-// Measured and scaled observations of one block, SoA rows out[j * kBlock + l].
-struct ObsArgs {
-  const float *x, *y, *psi, *u, *v, *r, *Vc, *beta;
-  const std::int32_t* steps;
+
+
+// The fault processes of one block ([faults]): state advanced in place for the lanes with upd[l].
+struct FaultArgs {
+  std::int32_t* flags;
+  float *hx, *hy, *hpsi, *hu, *hv, *hVc, *hbeta, *bx, *by;
+  const float *xd, *yd;           // the delayed true position of each lane
+  const std::int32_t* upd;        // 1: advance this lane
   const std::uint64_t* key;
-  const float* step_obs;  // 2 n / n_max - 1 by n
-  const float* sigma;     // 8 sensor sigmas
+  const float* p;                 // DockingEnv::f_p_
+  bool dvl_zero;
 };
 
-template <bool Noise, bool Current>
-void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, float* __restrict out) {
+constexpr std::int32_t kBitPosDropout = 1 << kFaultPosDropout;
+constexpr std::int32_t kBitPosOutlier = 1 << kFaultPosOutlier;
+constexpr std::int32_t kBitPsiFrozen = 1 << kFaultPsiFrozen;
+constexpr std::int32_t kBitDvlDropout = 1 << kFaultDvlDropout;
+
+template <bool Noise, bool Current, bool Faults>
+void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultArgs* fa, float* __restrict out) {
   const float* __restrict px = a.x;
   const float* __restrict py = a.y;
   const float* __restrict ppsi = a.psi;
@@ -88,11 +121,33 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, float* __res
   const float* __restrict step_obs = a.step_obs;
   const float s_pos = a.sigma[0], s_psi = a.sigma[2], s_u = a.sigma[3], s_v = a.sigma[4], s_r = a.sigma[5],
               s_Vc = a.sigma[6], s_beta = a.sigma[7];
+  // The fault state, as restrict pointers so that the lane loop vectorises (null without faults).
+  std::int32_t* __restrict f_flags = Faults ? fa->flags : nullptr;
+  float* __restrict f_hx = Faults ? fa->hx : nullptr;
+  float* __restrict f_hy = Faults ? fa->hy : nullptr;
+  float* __restrict f_hpsi = Faults ? fa->hpsi : nullptr;
+  float* __restrict f_hu = Faults ? fa->hu : nullptr;
+  float* __restrict f_hv = Faults ? fa->hv : nullptr;
+  float* __restrict f_hVc = Faults ? fa->hVc : nullptr;
+  float* __restrict f_hbeta = Faults ? fa->hbeta : nullptr;
+  float* __restrict f_bx = Faults ? fa->bx : nullptr;
+  float* __restrict f_by = Faults ? fa->by : nullptr;
+  const float* __restrict f_xd = Faults ? fa->xd : nullptr;
+  const float* __restrict f_yd = Faults ? fa->yd : nullptr;
+  const std::int32_t* __restrict f_upd = Faults ? fa->upd : nullptr;
+  const std::uint64_t* __restrict f_key = Faults ? fa->key : nullptr;
+  float P[10] = {};
+  if (Faults) std::copy_n(fa->p, 10, P);
+  [[maybe_unused]] const bool zero = Faults && fa->dvl_zero;
 #pragma omp simd
   for (int l = 0; l < kBlock; ++l) {
     float x = px[l], y = py[l], psi = ppsi[l], u = pu[l], v = pv[l], r = pr[l];
     float Vc = pVc[l], beta = pbeta[l];
     const std::int32_t n = psteps[l];
+    if (Faults) {  // latency: the position of pos_delay_steps steps ago, measured now
+      x = f_xd[l];
+      y = f_yd[l];
+    }
     if (Noise) {
       // §4 white Gaussian noise keyed by (seed, env, episode, step n).
       const rng::Stream st{pkey[l]};
@@ -114,6 +169,60 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, float* __res
         beta += s_beta * z7;
       }
     }
+    [[maybe_unused]] float valid_pos = 1.f, valid_dvl = 1.f;
+    if (Faults) {
+      // §4a. Each outage is a two-state Markov chain over observations: onset with probability p_on
+      // while valid, recovery with p_off while faulty; none begins at step 0, which starts the
+      // holds. The holds keep the last valid measurement (outliers excluded).
+      const std::int32_t up = f_upd[l];
+      const std::int32_t prev = f_flags[l];
+            const rng::Stream st{f_key[l]};
+      const std::uint64_t c = kFaultDrawsPerObs * static_cast<std::uint64_t>(static_cast<std::uint32_t>(n));
+      float u_pd, u_pf, u_dd, u_out, u_dir, u_spare, z0, z1;
+      st.uniform2f(c + 0, u_pd, u_pf);
+      st.uniform2f(c + 1, u_dd, u_out);
+      st.uniform2f(c + 2, u_dir, u_spare);
+      st.normal2f(c + 3, z0, z1);
+      const bool started = n > 0;
+      const bool pd0 = (prev & kBitPosDropout) != 0, pf0 = (prev & kBitPsiFrozen) != 0, dd0 = (prev & kBitDvlDropout) != 0;
+      const bool pd = started & (pd0 ? simd::ge(u_pd, P[1]) : simd::lt(u_pd, P[0]));
+      const bool pf = started & (pf0 ? simd::ge(u_pf, P[4]) : simd::lt(u_pf, P[3]));
+      const bool dd = started & (dd0 ? simd::ge(u_dd, P[6]) : simd::lt(u_dd, P[5]));
+      const bool ol = started & !pd & simd::lt(u_out, P[2]);
+      // Bias: a random walk with steps of sigma sqrt(h), 0 at step 0.
+      const float bx = started ? f_bx[l] + P[8] * z0 : 0.f;
+      const float by = started ? f_by[l] + P[8] * z1 : 0.f;
+      float so, co;
+      simd::sincos(6.28318530717958647692f * u_dir, so, co);
+      const float xv = x + bx, yv = y + by;
+      const float hx = f_hx[l], hy = f_hy[l], hpsi = f_hpsi[l];
+      const float hu = f_hu[l], hv = f_hv[l], hVc = f_hVc[l], hbeta = f_hbeta[l];
+      const float osz = ol ? P[7] : 0.f;
+      x = pd ? hx : xv + osz * co;
+      y = pd ? hy : yv + osz * so;
+      psi = pf ? hpsi : psi;
+            const float du = zero ? 0.f : hu, dv = zero ? 0.f : hv, dVc = zero ? 0.f : hVc;
+      const float dbeta = zero ? P[9] : hbeta;
+      u = dd ? du : u;
+      v = dd ? dv : v;
+      Vc = dd ? dVc : Vc;
+      beta = dd ? dbeta : beta;
+      const std::int32_t flags = (pd ? kBitPosDropout : 0) | (ol ? kBitPosOutlier : 0) | (pf ? kBitPsiFrozen : 0) |
+                                 (dd ? kBitDvlDropout : 0);
+      const bool w = up != 0;
+      f_flags[l] = w ? flags : prev;
+      f_bx[l] = w ? bx : f_bx[l];
+      f_by[l] = w ? by : f_by[l];
+      f_hx[l] = w ? (pd ? hx : xv) : hx;
+      f_hy[l] = w ? (pd ? hy : yv) : hy;
+      f_hpsi[l] = w ? psi : hpsi;
+      f_hu[l] = w & !dd ? u : hu;
+      f_hv[l] = w & !dd ? v : hv;
+      f_hVc[l] = w & !dd ? Vc : hVc;
+      f_hbeta[l] = w & !dd ? beta : hbeta;
+      valid_pos = pd ? 0.f : 1.f;
+      valid_dvl = dd ? 0.f : 1.f;
+    }
     const task::ErrorsF e = task::errors_f(t, x, y, psi);
     out[0 * kBlock + l] = e.x_t * t.inv_pos;
     out[1 * kBlock + l] = e.y_t * t.inv_pos;
@@ -126,6 +235,11 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, float* __res
     if (Current) {
       out[8 * kBlock + l] = Vc * t.inv_Vc;
       out[9 * kBlock + l] = (beta - t.beta_center) * t.inv_beta;
+    }
+    if (Faults) {  // obs.valid_flags: the rows after x1 / x2 (store_rows copies them if asked)
+      constexpr int k = Current ? 10 : 8;
+      out[k * kBlock + l] = valid_pos;
+      out[(k + 1) * kBlock + l] = valid_dvl;
     }
   }
 }
@@ -209,6 +323,26 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
     gm_[4] = static_cast<float>(cc.speed_limit);
   }
 
+  // §4a sensor faults: per-observation probabilities of the Markov chains from the rates.
+  const FaultConfig& fc = cfg_.faults;
+  faults_ = fc.enabled;
+  dvl_zero_ = fc.dvl_dropout == DvlDropoutMode::zero;
+  f_delay_ = faults_ ? fc.pos_delay_steps : 0;
+  {
+    const double h = cfg_.sim.h;
+    auto p_rate = [h](double rate) { return static_cast<float>(-std::expm1(-rate * h)); };  // 1 - exp(-rate h)
+    f_p_[0] = p_rate(fc.pos_dropout_rate);
+    f_p_[1] = p_rate(1.0 / fc.pos_dropout_mean_s);
+    f_p_[2] = static_cast<float>(fc.pos_outlier_prob);
+    f_p_[3] = p_rate(fc.psi_freeze_rate);
+    f_p_[4] = p_rate(1.0 / fc.psi_freeze_mean_s);
+    f_p_[5] = p_rate(fc.dvl_dropout_rate);
+    f_p_[6] = p_rate(1.0 / fc.dvl_dropout_mean_s);
+    f_p_[7] = static_cast<float>(fc.pos_outlier_size);
+    f_p_[8] = static_cast<float>(fc.pos_bias_sigma * std::sqrt(h));
+    f_p_[9] = static_cast<float>(tc_.beta_center);
+  }
+
   const std::size_t P = static_cast<std::size_t>(padded_);
   state_.resize(n_);
   obs_.assign(P * obs_dim_, 0.f);
@@ -235,6 +369,16 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
   Vc0_.assign(P, 0.f);
   beta0_.assign(P, 0.f);
   current_key_.assign(P, 0);
+  if (faults_) {
+    f_key_.assign(P, 0);
+    f_flags_.assign(P, 0);
+    for (auto& v : f_hold_) v.assign(P, 0.f);
+    for (auto& v : f_bias_) v.assign(P, 0.f);
+    f_ring_.assign(2 * static_cast<std::size_t>(f_delay_ + 1) * P, 0.f);
+    f_rec_.assign(n_, FaultRecord{});
+    final_f_rec_.assign(n_, FaultRecord{});
+    final_f_flags_.assign(n_, 0);
+  }
   init_.assign(n_, EpisodeInit{});
   has_fixed_init_.assign(n_, 0);
   fixed_init_.assign(n_, EpisodeInit{});
@@ -292,7 +436,7 @@ void DockingEnv::reset(std::uint64_t seed) {
   for (int i = 0; i < n_; ++i) begin_episode(i);
   alignas(64) float soa[kMaxObs * kBlock];
   for (int b = 0; b < state_.blocks(); ++b) {
-    observe_block(b, soa);
+    observe_block(b, soa, (1u << kBlock) - 1);
     write_rows(soa, b, (1u << kBlock) - 1, obs_.data());
   }
 }
@@ -340,11 +484,17 @@ void DockingEnv::begin_episode(int i) {
     beta0_[i] = beta_[i];
     current_key_[i] = rng::Stream::make(seed_, env_offset_ + static_cast<std::uint64_t>(i), episode_[i], rng::kCurrent).key;
   }
+  if (faults_) {
+    f_key_[i] = rng::Stream::make(seed_, env_offset_ + static_cast<std::uint64_t>(i), episode_[i], rng::kFaults).key;
+    f_flags_[i] = 0;
+    f_bias_[0][i] = f_bias_[1][i] = 0.f;
+    f_rec_[i] = FaultRecord{};
+  }
   // e_d as the task pass computes it, from the state as stored (float).
   e_d_prev_[i] = task::errors_f(tf_, state_.eta[0][i], state_.eta[1][i], state_.eta[5][i]).e_d;
 }
 
-void DockingEnv::observe_block(int b, float* out) const {
+void DockingEnv::observe_block(int b, float* out, std::uint32_t update) {
   const int base = b * kBlock;
   ObsArgs a;
   a.x = state_.eta[0].data() + base;
@@ -359,19 +509,101 @@ void DockingEnv::observe_block(int b, float* out) const {
   a.key = noise_key_.data() + base;
   a.step_obs = step_obs_table_.data();
   a.sigma = sigma_;
-  if (noise_) {
-    if (tc_.measured_current) observe_lanes<true, true>(tf_, a, out);
-    else observe_lanes<true, false>(tf_, a, out);
+  if (!faults_) {
+    if (noise_) {
+      if (tc_.measured_current) observe_lanes<true, true, false>(tf_, a, nullptr, out);
+      else observe_lanes<true, false, false>(tf_, a, nullptr, out);
+    } else {
+      if (tc_.measured_current) observe_lanes<false, true, false>(tf_, a, nullptr, out);
+      else observe_lanes<false, false, false>(tf_, a, nullptr, out);
+    }
+    if (tc_.valid_flags) {  // no faults: every measurement is valid
+      const int k = tc_.measured_current ? 10 : 8;
+      std::fill(out + k * kBlock, out + (k + 2) * kBlock, 1.f);
+    }
+    return;
+  }
+  observe_faults_block(b, a, out, update);
+}
+
+void DockingEnv::observe_faults_block(int b, const ObsArgs& a, float* out, std::uint32_t update) {
+  const int base = b * kBlock;
+  const std::size_t P = static_cast<std::size_t>(padded_);
+  alignas(64) float xd[kBlock], yd[kBlock];
+  alignas(64) std::int32_t upd[kBlock], prev[kBlock];
+  for (int l = 0; l < kBlock; ++l) upd[l] = static_cast<std::int32_t>(update >> l & 1u);
+  if (f_delay_ == 0) {
+    std::copy_n(a.x, kBlock, xd);
+    std::copy_n(a.y, kBlock, yd);
   } else {
-    if (tc_.measured_current) observe_lanes<false, true>(tf_, a, out);
-    else observe_lanes<false, false>(tf_, a, out);
+    // The delay line: observation n writes the true position into slot n mod (k + 1) and reads the
+    // slot of observation max(n - k, 0), written earlier in this episode (or just now at n = 0).
+    const std::int64_t slots = f_delay_ + 1;
+    float* rx = f_ring_.data();
+    float* ry = f_ring_.data() + slots * P;
+    for (int l = 0; l < kBlock; ++l) {
+      const std::int64_t n = steps_[base + l];
+      const std::size_t i = static_cast<std::size_t>(base + l);
+      const std::size_t ws = static_cast<std::size_t>(n % slots) * P + i;
+      const std::size_t rs = static_cast<std::size_t>((n >= f_delay_ ? n - f_delay_ : 0) % slots) * P + i;
+      xd[l] = rs == ws ? a.x[l] : rx[rs];
+      yd[l] = rs == ws ? a.y[l] : ry[rs];
+      if (upd[l]) {
+        rx[ws] = a.x[l];
+        ry[ws] = a.y[l];
+      }
+    }
+  }
+  std::copy_n(f_flags_.data() + base, kBlock, prev);
+  FaultArgs fa;
+  fa.flags = f_flags_.data() + base;
+  fa.hx = f_hold_[0].data() + base;
+  fa.hy = f_hold_[1].data() + base;
+  fa.hpsi = f_hold_[2].data() + base;
+  fa.hu = f_hold_[3].data() + base;
+  fa.hv = f_hold_[4].data() + base;
+  fa.hVc = f_hold_[5].data() + base;
+  fa.hbeta = f_hold_[6].data() + base;
+  fa.bx = f_bias_[0].data() + base;
+  fa.by = f_bias_[1].data() + base;
+  fa.xd = xd;
+  fa.yd = yd;
+  fa.upd = upd;
+  fa.key = f_key_.data() + base;
+  fa.p = f_p_;
+  fa.dvl_zero = dvl_zero_;
+  if (noise_) {
+    if (tc_.measured_current) observe_lanes<true, true, true>(tf_, a, &fa, out);
+    else observe_lanes<true, false, true>(tf_, a, &fa, out);
+  } else {
+    if (tc_.measured_current) observe_lanes<false, true, true>(tf_, a, &fa, out);
+    else observe_lanes<false, false, true>(tf_, a, &fa, out);
+  }
+  // The episodes' records (scalar; cheap next to the lanes): onsets and active observations.
+  const int valid = std::min(kBlock, n_ - base);
+  for (int l = 0; l < valid; ++l) {
+    if (!upd[l]) continue;
+    const std::int32_t now = f_flags_[base + l], began = now & ~prev[l];
+    FaultRecord& r = f_rec_[base + l];
+    for (int k = 0; k < kNumFaultKinds; ++k) {
+      const std::int32_t bit = 1 << k;
+      // An outlier lasts one observation: each counts, also back to back.
+      r.events[k] += (k == kFaultPosOutlier ? (now & bit) : (began & bit)) ? 1 : 0;
+      r.steps[k] += (now & bit) ? 1 : 0;
+    }
   }
 }
 
 void DockingEnv::write_rows(const float* soa, int b, std::uint32_t lanes, float* dst) const {
   float* rows = dst + static_cast<std::size_t>(b) * kBlock * obs_dim_;
-  if (obs_dim_ == 10) store_rows<10>(soa, rows, lanes);
-  else store_rows<8>(soa, rows, lanes);
+  switch (obs_dim_) {
+    case 12: store_rows<12>(soa, rows, lanes); break;
+    case 10:
+      // x2, or x1 + validity flags (rows 8, 9 of the lane code's x1 layout)
+      store_rows<10>(soa, rows, lanes);
+      break;
+    default: store_rows<8>(soa, rows, lanes); break;
+  }
 }
 
 void DockingEnv::sanitize_actions_block(int b, const float* actions, Scratch& s) {
@@ -598,7 +830,7 @@ void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch
     if (flagged) {
       finish_block_scalar(b, s);
     } else {
-      observe_block(b, s.obs);
+      observe_block(b, s.obs, (1u << kBlock) - 1);
       write_rows(s.obs, b, (1u << kBlock) - 1, obs_.data());
     }
     publish_block(b, s);
@@ -635,7 +867,7 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
       if (s.out[l] == kOutDiverged) std::copy_n(obs_.data() + i * D, D, final_obs_.data() + i * D);
     }
   }
-  observe_block(b, s.obs);
+  observe_block(b, s.obs, (1u << kBlock) - 1);
   write_rows(s.obs, b, (1u << kBlock) - 1, obs_.data());
   if (!ended) return;
   for (int l = 0; l < kBlock; ++l) {
@@ -646,12 +878,17 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
     final_state_[i] = state_.vessel(i);
     final_command_[i] = {state_.n_cmd[0][i], state_.n_cmd[1][i]};
     if (collision_ != CollisionMode::off) final_coll_[i] = coll_[i];
+    if (faults_) {
+      final_f_flags_[i] = static_cast<std::uint32_t>(f_flags_[i]);
+      final_f_rec_[i] = f_rec_[i];
+    }
     s.ended->push_back(i);
     ++episode_[i];
     begin_episode(i);
   }
-  // First observations of the new episodes, from the same lane code.
-  observe_block(b, s.obs);
+  // First observations of the new episodes, from the same lane code (their fault processes start;
+  // the other lanes' advanced above).
+  observe_block(b, s.obs, ended);
   write_rows(s.obs, b, ended, obs_.data());
 }
 

@@ -167,6 +167,16 @@ void DockingEnv::serialize(Archive& ar) {
     ar.vec(beta0_);
     ar.vec(current_key_);
   }
+  if (faults_) {
+    ar.vec(f_key_);
+    ar.vec(f_flags_);
+    for (auto& a : f_hold_) ar.vec(a);
+    for (auto& a : f_bias_) ar.vec(a);
+    ar.vec(f_ring_);
+    ar.vec(f_rec_);
+    ar.vec(final_f_rec_);
+    ar.vec(final_f_flags_);
+  }
 }
 
 std::string DockingEnv::save_state() const {
@@ -232,6 +242,25 @@ std::string DockingEnv::snapshot_problem() const {
           r.speed < 0 || !std::isfinite(r.x) || !std::isfinite(r.y))
         return "an impossible collision record";
     }
+  }
+  if (faults_) {
+    // A held or biased measurement is observed as it is: it must be finite (a fault never makes a
+    // non-finite observation). The delay line may hold anything: a slot is read only after this
+    // episode wrote it, and a non-finite true state ends its episode as diverged anyway.
+    for (int i = 0; i < padded_; ++i) {
+      if (f_flags_[i] < 0 || f_flags_[i] >= (1 << kNumFaultKinds)) return "an unknown sensor-fault flag";
+      for (const auto& a : f_hold_)
+        if (!std::isfinite(a[i])) return "a non-finite held measurement";
+      for (const auto& a : f_bias_)
+        if (!std::isfinite(a[i])) return "a non-finite position bias";
+    }
+    for (const auto* list : {&f_rec_, &final_f_rec_})
+      for (const FaultRecord& r : *list)
+        for (int k = 0; k < kNumFaultKinds; ++k)
+          if (r.events[k] < 0 || r.steps[k] < 0 || r.events[k] > ms + 1 || r.steps[k] > ms + 1)
+            return "an impossible sensor-fault record";
+    for (std::uint32_t f : final_f_flags_)
+      if (f >= (1u << kNumFaultKinds)) return "an unknown sensor-fault flag";
   }
   if (counters_.nonfinite_actions < 0 || counters_.clipped_actions < 0 || counters_.diverged < 0)
     return "a negative input counter";

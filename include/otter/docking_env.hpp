@@ -34,6 +34,10 @@
 
 namespace otter {
 
+namespace detail {
+struct ObsArgs;  // one block's observation inputs (docking_env.cpp)
+}
+
 // Reward terms of §7 and the speed limit, one array each (num_envs), written every step, each as
 // it enters the sum: reward = r_ed + r_ed_dot + r_epsi + r_u - r_n - r_adot - r_over + terminal.
 // reward_term_name() gives the symbol (e.g. "r_ed"), used in every output.
@@ -57,6 +61,25 @@ struct CollisionRecord {
   std::int32_t count = 0;
   std::int32_t step = -1;          // control step of the first collision (-1: none)
   float speed = 0, x = 0, y = 0;   // [m/s], [m], [m] at the first
+};
+
+// Sensor faults ([faults], docs/docking-task.md §4a): which are active in an observation, as bits
+// of DockingEnv::fault_flags(), and the per-episode counts of FaultRecord.
+enum FaultKind : int {
+  kFaultPosDropout = 0,  // position held (GNSS outage)
+  kFaultPosOutlier,      // position off by faults.pos_outlier_size (this measurement only)
+  kFaultPsiFrozen,       // heading held (stuck compass)
+  kFaultDvlDropout,      // u, v and the measured current held or zeroed (DVL bottom lock lost)
+  kNumFaultKinds
+};
+const char* fault_kind_name(int kind);  // "pos_dropout", "pos_outlier", "psi_frozen", "dvl_dropout"
+
+// The sensor faults of one episode: per kind, how many began (outages and freezes: onsets;
+// outliers: wild measurements) and in how many of its observations the kind was active
+// (observation 0 included, which never has a fault).
+struct FaultRecord {
+  std::int32_t events[kNumFaultKinds] = {};
+  std::int32_t steps[kNumFaultKinds] = {};
 };
 
 class DockingEnv final : public VecEnv, public EnvSnapshot {
@@ -110,6 +133,16 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   // every step): speed [m/s] and the direction it flows towards [rad].
   float current_speed(int env) const { return Vc_[env]; }
   float current_dir(int env) const { return beta_[env]; }
+  // Sensor faults ([faults].enabled, else always 0 / empty): the faults active in env i's current
+  // observation (bit k: FaultKind k), and the running episode's counts; final_*: of the episode
+  // that ended in the last step, in its final observation (like final_obs()).
+  std::uint32_t fault_flags(int env) const { return faults_ ? static_cast<std::uint32_t>(f_flags_[env]) : 0u; }
+  std::uint32_t final_fault_flags(int env) const { return faults_ ? final_f_flags_[env] : 0u; }
+  const FaultRecord& fault_record(int env) const { return faults_ ? f_rec_[env] : kNoFaults; }
+  const FaultRecord& final_fault_record(int env) const { return faults_ ? final_f_rec_[env] : kNoFaults; }
+  // The position bias of env i's current observation [m] (faults on; tests and plots).
+  float fault_bias_x(int env) const { return faults_ ? f_bias_[0][env] : 0.f; }
+  float fault_bias_y(int env) const { return faults_ ? f_bias_[1][env] : 0.f; }
   // Overwrite env i's true state mid-episode (tests and tools; e.g. to inject a fault). The next
   // step() continues from it; the current observation row is not rewritten.
   void set_true_state(int env, const VesselState& s);
@@ -139,9 +172,12 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
  private:
   struct Scratch;                          // per-thread block scratch (docking_env.cpp)
   void begin_episode(int env);             // draw/apply the initial state of env's next episode
-  // Measure (sensor noise) and scale the observation of the kBlock envs of block `b`, as rows
-  // obs_dim x kBlock (structure of arrays) in `out`.
-  void observe_block(int b, float* out) const;
+  // Measure (sensor noise, faults) and scale the observation of the kBlock envs of block `b`, as
+  // rows obs_dim x kBlock (structure of arrays) in `out`. With faults on, the fault processes of
+  // the lanes in `update` advance to this observation (each lane exactly once per observation:
+  // a block observed again after autoresets passes only the new episodes' lanes).
+  void observe_block(int b, float* out, std::uint32_t update);
+  void observe_faults_block(int b, const detail::ObsArgs& a, float* out, std::uint32_t update);
   // One step of blocks [b0, b1): the phases below in order, block by block.
   void step_blocks_range(int b0, int b1, const float* actions, Scratch& s);
   // Phase 1 (§6): non-finite actions -> 0, out of range -> clipped (both counted), the normalised
@@ -202,6 +238,23 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   AlignedVector<float> Vc0_, beta0_;
   AlignedVector<std::uint64_t> current_key_;
   float gm_[5] = {};
+  // [faults].enabled: the fault stream key of the episode, the active faults (FaultKind bits) of
+  // the current observation, the last valid measurements the outages hold (x, y, psi, u, v, V_c,
+  // beta_c), the position bias (x, y), all padded; the position delay line (pos_delay_steps + 1
+  // slots of x then y, slot-major: f_ring_[(k * slots + s) * padded + i]); the per-episode records.
+  // Sized 0 when off. f_p_: per-step probabilities (dropout on/off, outlier, freeze on/off, DVL
+  // on/off), outlier size [m], bias step sigma sqrt(h) [m], beta_c read in a zeroed DVL [rad].
+  bool faults_ = false, dvl_zero_ = false;
+  int f_delay_ = 0;
+  AlignedVector<std::uint64_t> f_key_;
+  AlignedVector<std::int32_t> f_flags_;
+  std::array<AlignedVector<float>, 7> f_hold_;
+  std::array<AlignedVector<float>, 2> f_bias_;
+  AlignedVector<float> f_ring_;
+  std::vector<FaultRecord> f_rec_, final_f_rec_;
+  std::vector<std::uint32_t> final_f_flags_;
+  float f_p_[10] = {};
+  static const FaultRecord kNoFaults;
   AlignedVector<float> rn_table_, step_obs_table_;  // r_n and 2 n / n_max - 1 for n = 0..n_max
   std::vector<EpisodeInit> init_;
   std::vector<std::uint8_t> has_fixed_init_;

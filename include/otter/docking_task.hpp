@@ -69,7 +69,7 @@ struct TaskConstants {
   CollisionMode collision;
   double body_half_width, body_depth, hull_half_L, hull_half_B;
   // observation
-  bool measured_current;
+  bool measured_current, valid_flags;
   double inv_pos, inv_u, inv_v, inv_r, inv_e_d, inv_Vc, beta_center, inv_beta;
   double pos_scale, u_scale, v_scale, r_scale, Vc_scale, beta_scale;  // [m], [m/s], [rad/s], [rad]
   // start draws (§2, §3): positions [m], psi0_span [rad], speeds [m/s]; the current's direction
@@ -79,7 +79,8 @@ struct TaskConstants {
   double Vc_min, Vc_max, beta_min_deg, beta_max_deg, beta_none;
 
   static TaskConstants from(const TaskConfig& c);
-  int obs_dim() const { return measured_current ? 10 : 8; }
+  // x1 (8) or x2 (10), and 2 more with obs.valid_flags ([position valid, DVL valid]).
+  int obs_dim() const { return (measured_current ? 10 : 8) + (valid_flags ? 2 : 0); }
 };
 
 inline TaskConstants TaskConstants::from(const TaskConfig& c) {
@@ -117,6 +118,7 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.hull_half_B = 0.54;
   const ObsConfig& o = c.obs;
   t.measured_current = o.measured_current;
+  t.valid_flags = o.valid_flags;
   t.inv_pos = 1.0 / o.pos_scale;
   t.inv_u = 1.0 / o.u_scale;
   t.inv_v = 1.0 / o.v_scale;
@@ -255,7 +257,7 @@ inline Reward shaping(const TaskConstants& t, const Errors& e, double e_d_prev, 
   return rw;
 }
 
-// Observation x1 (8) or x2 (10) from measured quantities, scaled (§5). step: n.
+// Observation x1 (8) or x2 (10) (+ 2 validity flags, 1 here) from measured quantities, scaled (§5). step: n.
 template <class F>
 inline void observation(const TaskConstants& t, double x_m, double y_m, double psi_m, double u_m,
                         double v_m, double r_m, double Vc_m, double beta_m, int step, F* out) {
@@ -271,6 +273,10 @@ inline void observation(const TaskConstants& t, double x_m, double y_m, double p
   if (t.measured_current) {
     out[8] = static_cast<F>(Vc_m * t.inv_Vc);
     out[9] = static_cast<F>((beta_m - t.beta_center) * t.inv_beta);
+  }
+  if (t.valid_flags) {  // fault-free measurements are valid
+    const int k = t.measured_current ? 10 : 8;
+    out[k] = out[k + 1] = static_cast<F>(1);
   }
 }
 
