@@ -570,7 +570,9 @@ TEST(EvalRun, ScriptedBaselineDocksThesis71AndWritesTheFiles) {
     const auto tr = read_csv(dir / "trajectories" / trajectory_filename(k));
     ASSERT_EQ(tr.size(), r.trajectories[k].size() + 1);
     EXPECT_EQ(tr[0][0], "step");
-    EXPECT_EQ(tr[0].size(), 14u);
+    EXPECT_EQ(tr[0].size(), 15u);
+    EXPECT_EQ(tr[0].back(), "faults");
+    EXPECT_EQ(tr.back().back(), "0");  // no sensor faults in this suite
     EXPECT_NEAR(std::stod(tr.back()[2]), r.trajectories[k].back().x, 1e-5);
     EXPECT_NEAR(std::stod(tr[1][4]), suite.episodes[k].init.psi0 * 180 / kPi, 1e-4);  // psi_deg at row 0
   }
@@ -652,6 +654,68 @@ TEST(EvalRun, VaryingCurrentChangesTheRunsAndRepeats) {
   EXPECT_GT(differ, 40);
 }
 
+// faults: the grid under sensor faults. The trajectories' faults column and episodes.csv's counts
+// are the env's records (every faulty observation is a row: rows 0..T are observations 0..T),
+// summary.json totals them, the same for any thread count, and the plot script draws them.
+TEST(EvalRun, FaultsSuiteRecordsTheFaultsOfEveryStep) {
+  TaskConfig cfg;
+  cfg.faults.pos_dropout_rate = 0.2;  // stronger than the defaults, so that a few episodes show all
+  cfg.faults.psi_freeze_rate = 0.1;
+  cfg.faults.dvl_dropout_rate = 0.1;
+  cfg.faults.pos_outlier_prob = 0.01;
+  Suite s = make_suite("faults", SuiteOptions{}, cfg);
+  s.episodes.resize(12);  // keep the test short
+  ScriptedPolicy pol(cfg);
+  RunOptions ro;
+  ro.keep_trajectories = true;
+  const RunResult r = run_suite(cfg, s, pol, ro);
+  ro.threads = 2;
+  const RunResult r2 = run_suite(cfg, s, pol, ro);
+  int total[4] = {0, 0, 0, 0};
+  for (std::size_t e = 0; e < r.episodes.size(); ++e) {
+    const EpisodeMetrics& m = r.episodes[e];
+    int steps[4] = {0, 0, 0, 0};
+    for (const TrajRow& row : r.trajectories[e])
+      for (int k = 0; k < 4; ++k) steps[k] += (row.faults >> k) & 1u;
+    for (int k = 0; k < 4; ++k) {
+      EXPECT_EQ(steps[k], m.fault_steps[k]) << "episode " << e << " kind " << k;
+      total[k] += m.fault_events[k];
+    }
+    EXPECT_EQ(r.trajectories[e][0].faults, 0u);
+    EXPECT_EQ(m.steps, r2.episodes[e].steps);
+    EXPECT_EQ(m.fault_events[0], r2.episodes[e].fault_events[0]);
+  }
+  for (int k = 0; k < 4; ++k) EXPECT_GT(total[k], 0) << "kind " << k;
+  const fs::path dir = temp_dir("faults");
+  RunInfo info;
+  info.suite = s.name;
+  info.policy = info.policy_kind = "scripted";
+  info.config_toml = to_toml(suite_task_config(s, cfg));
+  info.faults = true;
+  write_outputs(dir.string(), info, s, r);
+  const auto rows = read_csv(dir / "episodes.csv");
+  const auto& hdr = rows[0];
+  auto col = [&](const std::string& c) { return std::find(hdr.begin(), hdr.end(), c) - hdr.begin(); };
+  ASSERT_LT(col("dvl_dropout_steps"), static_cast<long>(hdr.size()));
+  for (std::size_t e = 0; e < r.episodes.size(); ++e) {
+    EXPECT_EQ(std::stoi(rows[e + 1][col("pos_dropouts")]), r.episodes[e].fault_events[0]);
+    EXPECT_EQ(std::stoi(rows[e + 1][col("dvl_dropout_steps")]), r.episodes[e].fault_steps[3]);
+  }
+  std::ifstream js(dir / "summary.json");
+  const nlohmann::json j = nlohmann::json::parse(js);
+  EXPECT_TRUE(j["faults"]["enabled"].get<bool>());
+  EXPECT_EQ(j["faults"]["pos_dropout"]["events"].get<int>(), total[0]);
+  EXPECT_EQ(j["faults"]["dvl_dropout"]["events"].get<int>(), total[3]);
+  if (access("/usr/bin/python3", X_OK) == 0 &&
+      std::system("/usr/bin/python3 -s -c 'import matplotlib, numpy' >/dev/null 2>&1") == 0) {
+    ASSERT_TRUE(make_plots(dir.string(), "", true));
+    const fs::path p = dir / "plots" / "faults_timeseries.png";
+    ASSERT_TRUE(fs::exists(p));
+    EXPECT_GT(fs::file_size(p), 20000u);
+  }
+  fs::remove_all(dir);
+}
+
 // Collisions are reported in every evaluation, ended by them or not: a policy at full ahead into
 // the dock hits it at speed; with dock.collision = "fail" the collision ends the episode.
 TEST(EvalRun, CollisionsAreReportedAndFailWithFail) {
@@ -690,8 +754,10 @@ TEST(EvalRun, CollisionsAreReportedAndFailWithFail) {
   EXPECT_GT(js["collisions"]["max_speed_at_contact"].get<double>(), 1.0);
   const auto rows = read_csv(dir / "episodes.csv");
   ASSERT_EQ(rows.size(), 4u);
-  EXPECT_EQ(rows[0][rows[0].size() - 5], "collisions");
-  EXPECT_EQ(rows[1][rows[0].size() - 5], "1");
+  const std::size_t cc = std::find(rows[0].begin(), rows[0].end(), "collisions") - rows[0].begin();
+  ASSERT_LT(cc, rows[0].size());
+  EXPECT_EQ(rows[0][cc + 4], "collision_y");
+  EXPECT_EQ(rows[1][cc], "1");
   fs::remove_all(dir);
 
   cfg.dock.collision = CollisionMode::fail;

@@ -13,6 +13,10 @@ and writes PNGs into DIR/plots/:
 * ned_grid.png            small multiples of the paths, one panel per current (current grid)
 * success_heatmap.png     success rate over current speed x direction (current grid)
 * starts.png              start positions (and currents) coloured by outcome (random suite)
+* faults_timeseries.png   with sensor faults (the faults suite, or [faults].enabled): the true
+                          distance e_d and heading error of a few episodes against time, with the
+                          faults of each step (the trajectories' faults column) as shaded spans
+                          (GNSS dropout, frozen heading, DVL dropout) and ticks (position outliers)
 
 Collisions with the dock's body (episodes.csv's collision_x, collision_y: the first of each episode)
 are red stars on every path plot.
@@ -32,7 +36,7 @@ try:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Rectangle, Wedge, Polygon, FancyArrowPatch
+    from matplotlib.patches import Rectangle, Wedge, Polygon, FancyArrowPatch, Patch
     from matplotlib.lines import Line2D
     import numpy as np
 except ImportError as exc:  # pragma: no cover
@@ -515,6 +519,83 @@ def fig_starts(run, path):
     plt.close(fig)
 
 
+# Bits of the trajectories' faults column (DockingEnv::fault_flags()) and how they are drawn.
+FAULT_KINDS = (  # bit, label, colour, drawn as a span (else a tick)
+    (0, "GNSS dropout", "#1f77b4", True),
+    (2, "frozen heading", "#ff7f0e", True),
+    (3, "DVL dropout", "#9467bd", True),
+    (1, "position outlier", "#d62728", False),
+)
+MAX_FAULT_EPISODES = 6
+
+
+def fault_flags(t):
+    if t is None or "faults" not in (t.dtype.names or ()):
+        return None
+    return np.array(t["faults"], dtype=np.int64)
+
+
+def fault_spans(times, on):
+    """(start, end) times of the runs of True in `on` (a step's faults hold until the next row)."""
+    spans, start = [], None
+    dt = float(times[1] - times[0]) if len(times) > 1 else 0.0
+    for k, v in enumerate(on):
+        if v and start is None:
+            start = float(times[k])
+        if not v and start is not None:
+            spans.append((start, float(times[k])))
+            start = None
+    if start is not None:
+        spans.append((start, float(times[-1]) + dt))
+    return spans
+
+
+def fig_faults(run, path):
+    """The sensor faults on the time series of up to MAX_FAULT_EPISODES episodes (failures first)."""
+    with_faults = []
+    for e in run.episodes:
+        t = run.traj(e)
+        f = fault_flags(t)
+        if f is not None and f.any():
+            with_faults.append((e, t, f))
+    if not with_faults:
+        return False
+    fail = [x for x in with_faults if x[0]["outcome"] != "docked"]
+    ok = [x for x in with_faults if x[0]["outcome"] == "docked"]
+    chosen = (fail[:MAX_FAULT_EPISODES // 2] + ok)[:MAX_FAULT_EPISODES]
+    chosen.sort(key=lambda x: int(x[0]["episode"]))
+    fig, axs = plt.subplots(len(chosen), 1, figsize=(8.0, 1.9 * len(chosen) + 0.8), sharex=True, squeeze=False)
+    axs = axs[:, 0]
+    for ax, (e, t, f) in zip(axs, chosen):
+        times = np.array(t["t"], dtype=float)
+        for bit, label, colour, span in FAULT_KINDS:
+            on = (f >> bit) & 1 == 1
+            if span:
+                for a, b in fault_spans(times, on):
+                    ax.axvspan(a, b, color=colour, alpha=0.22, lw=0)
+            elif on.any():
+                for x in times[on]:
+                    ax.axvline(x, color=colour, lw=0.9, alpha=0.8)
+        ax.plot(times, t["e_d"], color="black", lw=1.1)
+        ax.set_ylabel("$e_d$ [m]")
+        ax2 = ax.twinx()
+        ep, idx = break_wraps(t["e_psi_deg"])
+        ax2.plot(np.insert(times, idx + 1, np.nan), ep, color="#2a9d3f", lw=0.9, alpha=0.9)
+        ax2.set_ylabel("$e_\\psi$ [deg]", color="#2a9d3f")
+        ax.set_title(f"{episode_label(e)}: {OUTCOME_LABELS.get(e['outcome'], e['outcome'])}", fontsize=9)
+    axs[-1].set_xlabel("time [s]")
+    handles = [Patch(color=c, alpha=0.35 if span else 0.9, label=l) for _, l, c, span in FAULT_KINDS]
+    handles += [Line2D([0], [0], color="black", label="$e_d$ (true)"),
+                Line2D([0], [0], color="#2a9d3f", label="$e_\\psi$ (true)")]
+    fig.legend(handles=handles, loc="upper center", ncol=3, fontsize=8, framealpha=0.9)
+    fig.suptitle(f"{run.summary.get('suite', '')}: sensor faults ({len(chosen)} of {len(with_faults)} episodes with faults)",
+                 fontsize=10, y=0.995)
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    fig.savefig(path)
+    plt.close(fig)
+    return True
+
+
 def safe(name):
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
 
@@ -543,6 +624,10 @@ def main(argv):
         if have_traj:
             p = os.path.join(out, "ned_grid.png")
             fig_ned_grid(run, p)
+            made.append(p)
+    if have_traj:
+        p = os.path.join(out, "faults_timeseries.png")
+        if fig_faults(run, p):
             made.append(p)
     if len(run.episodes) > MAX_PER_EPISODE_COLOURS and len(run.groups) == 1:
         p = os.path.join(out, "starts.png")

@@ -103,6 +103,7 @@ int run(const Args& a, const std::string& command_line) {
   }
   eval::check_suite(suite, task);
   info.config_toml = to_toml(eval::suite_task_config(suite, task));  // with the suite's condition
+  info.faults = eval::suite_task_config(suite, task).faults.enabled;
   bool has_current = false;
   for (const auto& e : suite.episodes) has_current |= e.init.V_c > 0;
   if (has_current && !task.obs.measured_current)

@@ -87,6 +87,10 @@ Summary summarize(const Suite& suite, const std::vector<EpisodeMetrics>& m) {
       cspeed.push_back(e.collision_speed);
       s.max_collision_speed = std::max(s.max_collision_speed, e.collision_speed);
     }
+    for (int k = 0; k < 4; ++k) {
+      s.fault_events[k] += e.fault_events[k];
+      s.fault_episodes[k] += e.fault_events[k] > 0 ? 1 : 0;
+    }
     ed.push_back(e.final_e_d);
     x.push_back(e.final_x);
     u.push_back(e.final_u);

@@ -64,6 +64,7 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
     const double n0 = env.state().n_cmd[0][k], n1 = env.state().n_cmd[1][k];
     traj[k].reserve(512);
     traj[k].push_back(make_row(tc, env.true_state(k), 0.0, n0, n1, 0.0, 0.0));
+    traj[k].back().faults = env.fault_flags(k);
   }
   std::vector<float> obs_buf(static_cast<std::size_t>(n) * d), act_buf(2 * static_cast<std::size_t>(n));
   std::vector<float> actions(2 * static_cast<std::size_t>(n), 0.f);
@@ -99,6 +100,7 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
       const VesselState s = ended ? env.final_state(k) : env.true_state(k);
       const std::array<float, 2> nc = ended ? env.final_command(k) : std::array<float, 2>{now.n_cmd[0][k], now.n_cmd[1][k]};
       traj[k].push_back(make_row(tc, s, step * h, nc[0], nc[1], actions[2 * k], actions[2 * k + 1]));
+      traj[k].back().faults = ended ? env.final_fault_flags(k) : env.fault_flags(k);
       if (oc[k] == 0) continue;
       active[k] = 0;
       --remaining;
@@ -106,6 +108,11 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
       EpisodeMetrics em = compute_metrics(traj[k], static_cast<Outcome>(oc[k]), h, kc.n_max, kc.n_min);
       em.ret = ret[k];
       em.seed = seed;
+      const FaultRecord& fr = env.final_fault_record(k);
+      for (int f = 0; f < kNumFaultKinds; ++f) {
+        em.fault_events[f] = fr.events[f];
+        em.fault_steps[f] = fr.steps[f];
+      }
       const CollisionRecord& cr = env.final_collisions(k);
       em.collisions = cr.count;
       if (cr.count > 0) {

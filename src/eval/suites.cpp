@@ -51,7 +51,7 @@ Scenario t72_start(std::uint64_t seed, int start, double V, double beta_deg, con
 // ---- Suites ----------------------------------------------------------------------------------
 
 std::vector<std::string> suite_names() {
-  return {"thesis-7.1", "thesis-case2", "thesis-7.2", "current-grid", "varying-current", "random"};
+  return {"thesis-7.1", "thesis-case2", "thesis-7.2", "current-grid", "varying-current", "faults", "random"};
 }
 
 TaskConfig suite_task_config(const Suite& suite, const TaskConfig& cfg) {
@@ -60,6 +60,7 @@ TaskConfig suite_task_config(const Suite& suite, const TaskConfig& cfg) {
     c.current.enabled = true;
     c.current.model = CurrentModel::gauss_markov;
   }
+  if (suite.faults) c.faults.enabled = true;
   try {
     validate(c);
   } catch (const ConfigError& e) {
@@ -118,7 +119,7 @@ Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskCon
     for (const Setting& st : settings)
       for (int k = 1; k <= 9; ++k)
         if (!st.odd_only || k % 2 == 1) s.episodes.push_back(t72_start(opt.seed, k, st.V, st.B, current_group(st.V, st.B)));
-  } else if (name == "current-grid" || name == "varying-current") {
+  } else if (name == "current-grid" || name == "varying-current" || name == "faults") {
     if (given) throw EvalError(name + " sets its own currents; drop --current-speed/--current-dir-deg");
     s.description = "Current grid: V_c in {0, 0.1, ..., 0.5} x beta_c in {120, 150, 180, 210, 240} x the nine "
                     "starts of table 7.2";
@@ -129,6 +130,17 @@ Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskCon
                        fmt("%g", c.speed_sigma) + " m/s, tau " + fmt("%g", c.speed_tau_s) + " s, limit " +
                        fmt("%g", c.speed_limit) + " m/s; direction sigma " + fmt("%g", c.dir_sigma_deg) +
                        " deg, tau " + fmt("%g", c.dir_tau_s) + " s)";
+    }
+    if (name == "faults") {
+      const FaultConfig& f = cfg.faults;
+      s.faults = true;
+      s.description += ", under sensor faults (GNSS dropouts " + fmt("%g", f.pos_dropout_rate) + "/s of mean " +
+                       fmt("%g", f.pos_dropout_mean_s) + " s, outliers p " + fmt("%g", f.pos_outlier_prob) + " of " +
+                       fmt("%g", f.pos_outlier_size) + " m, bias walk " + fmt("%g", f.pos_bias_sigma) +
+                       " m/sqrt(s), delay " + std::to_string(f.pos_delay_steps) + " steps; frozen heading " +
+                       fmt("%g", f.psi_freeze_rate) + "/s of " + fmt("%g", f.psi_freeze_mean_s) + " s; DVL dropouts " +
+                       fmt("%g", f.dvl_dropout_rate) + "/s of " + fmt("%g", f.dvl_dropout_mean_s) + " s, " +
+                       to_string(f.dvl_dropout) + ")";
     }
     for (int iv = 0; iv <= 5; ++iv)
       for (int ib = 0; ib < 5; ++ib) {

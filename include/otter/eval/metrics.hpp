@@ -19,6 +19,9 @@ struct TrajRow {
   double e_d, e_psi;              // [m], [rad]
   double n_left, n_right;         // commanded propeller speeds [rad/s]
   double a_left, a_right;         // the policy's raw actions
+  // Sensor faults active in the observation of this row ([faults]; DockingEnv::fault_flags(), bit k
+  // FaultKind k: 1 position dropout, 2 outlier, 4 frozen heading, 8 DVL dropout), 0 without.
+  unsigned faults = 0;
 };
 using Trajectory = std::vector<TrajRow>;
 
@@ -40,6 +43,10 @@ struct EpisodeMetrics {
   double collision_speed = std::numeric_limits<double>::quiet_NaN();
   double collision_x = std::numeric_limits<double>::quiet_NaN();
   double collision_y = std::numeric_limits<double>::quiet_NaN();
+  // Sensor faults ([faults].enabled): per FaultKind, events (outage onsets, outliers) and the
+  // observations they were active in (DockingEnv::final_fault_record()); 0 without faults.
+  int fault_events[4] = {0, 0, 0, 0};
+  int fault_steps[4] = {0, 0, 0, 0};
   std::uint64_t seed = 0;                  // env seed the episode ran with
 };
 
@@ -79,6 +86,9 @@ struct Summary {
   int collided = 0, collision_events = 0;
   Stat collision_speed;
   double max_collision_speed = 0;   // NaN without collisions
+  // Sensor faults: per FaultKind, events over all episodes, and the episodes with at least one.
+  int fault_events[4] = {0, 0, 0, 0};
+  int fault_episodes[4] = {0, 0, 0, 0};
   double success_rate = 0;
   Interval wilson{0, 1};
   Stat final_e_d, final_x, final_u, final_abs_e_psi_deg;  // over all episodes

@@ -19,6 +19,7 @@ struct RunInfo {
   std::uint64_t seed = 1;
   int threads = 1;
   std::string config_toml;                 // the resolved task config the episodes ran with
+  bool faults = false;                     // it had [faults].enabled (summary.json faults.enabled)
   std::string config_name;
   std::string command_line;
 };

@@ -28,6 +28,8 @@ struct Suite {
   // The condition the suite runs its episodes under, applied to the task config by
   // suite_task_config(): varying-current switches current.model to "gauss-markov".
   bool varying_current = false;
+  // faults switches [faults].enabled on, at the config's [faults] strengths.
+  bool faults = false;
 };
 
 // The task config `suite` runs under: `cfg` with the suite's condition applied (validated; the
@@ -51,7 +53,8 @@ std::vector<std::string> suite_names();
 // thesis-7.1 and thesis-case2 have no current unless one is given; thesis-7.2 runs every current
 // setting of the thesis (46 episodes, groups per setting) unless both --current options are given;
 // current-grid ignores them; varying-current is current-grid's 270 episodes under the
-// Gauss-Markov current of cfg's [current] keys. Throws EvalError for an unknown name or a
+// Gauss-Markov current of cfg's [current] keys; faults is current-grid's 270 episodes under the
+// sensor faults of cfg's [faults] keys (switched on). Throws EvalError for an unknown name or a
 // half-given current.
 Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskConfig& cfg);
 
