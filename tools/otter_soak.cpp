@@ -4,7 +4,7 @@
 //              [--snapshot-every 97]
 //
 // For every task config (default: the four configs/case*.toml) and both propeller models (instant,
-// lag) it steps one env of --envs vessels for an equal share of --steps env steps with hostile
+// lag; the lag runs with every [faults] kind on at its defaults and obs.valid_flags) it steps one env of --envs vessels for an equal share of --steps env steps with hostile
 // actions: about a third of the components NaN, +-inf, +-1e30, +-FLT_MAX, out of [-1, 1],
 // subnormal or -0, the rest uniform in [-1, 1]. Every --inject-every steps it overwrites the true
 // state of about 1 % of the vessels mid-episode (DockingEnv::set_true_state) with one of: a NaN,
@@ -236,12 +236,18 @@ int main(int argc, char** argv) {
       for (PropellerModel p : {PropellerModel::instant, PropellerModel::lag}) {
         TaskConfig cfg = load_task_config(path);
         cfg.sim.propeller = p;
-        const std::string label = path.substr(path.find_last_of('/') + 1) + " " + to_string(p);
+        // The lag runs also have every sensor fault on at its default strength, with the validity
+        // flags (faults touch the observations only, so the lag physics is soaked as before).
+        const bool faults = p == PropellerModel::lag;
+        cfg.faults.enabled = faults;
+        cfg.obs.valid_flags = faults;
+        const std::string label =
+            path.substr(path.find_last_of('/') + 1) + " " + to_string(p) + (faults ? "+faults" : "");
         const Totals before = s.t;
         const auto c0 = std::chrono::steady_clock::now();
         soak_one(s, cfg, label, envs, per_combo, seed, threads, inject_every, snapshot_every, combo++);
         const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
-        std::printf("%-26s %11lld env steps  %9lld diverged  %6lld injected  %4lld violations  %.2e steps/s\n",
+        std::printf("%-30s %11lld env steps  %9lld diverged  %6lld injected  %4lld violations  %.2e steps/s\n",
                     label.c_str(), static_cast<long long>(s.t.env_steps - before.env_steps),
                     static_cast<long long>(s.t.diverged - before.diverged),
                     static_cast<long long>(s.t.injected - before.injected),
