@@ -587,10 +587,11 @@ def fig_faults(run, path):
     handles = [Patch(color=c, alpha=0.35 if span else 0.9, label=l) for _, l, c, span in FAULT_KINDS]
     handles += [Line2D([0], [0], color="black", label="$e_d$ (true)"),
                 Line2D([0], [0], color="#2a9d3f", label="$e_\\psi$ (true)")]
-    fig.legend(handles=handles, loc="upper center", ncol=3, fontsize=8, framealpha=0.9)
     fig.suptitle(f"{run.summary.get('suite', '')}: sensor faults ({len(chosen)} of {len(with_faults)} episodes with faults)",
-                 fontsize=10, y=0.995)
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
+                 fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 1.1 / fig.get_figheight()))
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 1 - 0.3 / fig.get_figheight()), ncol=3,
+               fontsize=8, framealpha=0.9)
     fig.savefig(path)
     plt.close(fig)
     return True
