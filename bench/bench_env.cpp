@@ -13,6 +13,8 @@
 //                  strengths, §12): the kernel reads each env's model constants per lane, and every
 //                  episode start draws a model (make_model, M^-1, the hydrostatic equilibrium).
 //                  Issue #14 allows at most 1.3 x BM_EnvStep's time.
+//   BM_EnvStepFaults  BM_EnvStep with every sensor fault on at its default strength and the
+//                  validity flags ([faults], obs.valid_flags; docs/docking-task.md §4a)
 //
 //   ./bench_env --benchmark_filter='N:4096/' --benchmark_repetitions=3
 //
@@ -67,6 +69,13 @@ void BM_EnvStepRandomized(benchmark::State& state) {
   step_env<DockingEnv>(state, cfg);
 }
 
+void BM_EnvStepFaults(benchmark::State& state) {
+  TaskConfig cfg = bench::case3_config();
+  cfg.faults.enabled = true;
+  cfg.obs.valid_flags = true;
+  step_env<DockingEnv>(state, cfg);
+}
+
 }  // namespace
 
 BENCHMARK(BM_EnvStep)
@@ -80,5 +89,6 @@ BENCHMARK(BM_EnvStepAoS)
 
 BENCHMARK(BM_EnvStepRealism)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 BENCHMARK(BM_EnvStepRandomized)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
+BENCHMARK(BM_EnvStepFaults)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 
 BENCHMARK_MAIN();

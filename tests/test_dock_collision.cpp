@@ -26,17 +26,6 @@ TaskConfig with_collision(CollisionMode m) {
 
 task::TaskConstants constants(const TaskConfig& c) { return task::TaskConstants::from(c); }
 
-// A vessel at (x, y) with heading psi and body velocities (u, v), at the heel and trim of rest.
-VesselState vessel(double x, double y, double psi, double u, double v = 0.0) {
-  VesselState s;
-  s.eta[0] = x;
-  s.eta[1] = y;
-  s.eta[5] = psi;
-  s.nu[0] = u;
-  s.nu[1] = v;
-  return s;
-}
-
 // Env 0 started at (x0, y0, psi0, u0), no current; the others far away.
 DockingEnv one_env(const TaskConfig& c, double x0, double y0, double psi0, double u0) {
   DockingEnv env(c, 1, 3, 1);

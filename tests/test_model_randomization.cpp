@@ -464,7 +464,9 @@ TEST(ThrusterLag, EveryCaseRunsWithTheLagAndStartsHoldingU0) {
     const int one_s = static_cast<int>(std::lround(1.0 / c.sim.h));
     for (int k = 0; k < one_s; ++k) env.step(a.data(), a.size());
     for (int i = 0; i < n; ++i)
-      if (env.episode_index(i) == 0) EXPECT_NEAR(env.true_state(i).nu[0], u0[i], 0.01) << i;
+      if (env.episode_index(i) == 0) {
+        EXPECT_NEAR(env.true_state(i).nu[0], u0[i], 0.01) << i;
+      }
     for (int i = 0; i < n; ++i) env.clear_fixed_init(i);
     // Random commands for a while: finite observations, episodes end and restart.
     std::int64_t ended = 0;
@@ -543,7 +545,9 @@ TEST(ThrusterLag, ActionRatePenaltyIsOnTheCommands) {
       if (a.episode_index(i) > 0 || b.episode_index(i) > 0) continue;  // only first episodes
       const float want = C * (std::abs(act[2 * i] - prev[2 * i]) + std::abs(act[2 * i + 1] - prev[2 * i + 1]));
       ASSERT_FLOAT_EQ(a.reward_term(kRewThrustRate)[i], want) << "step " << k << " env " << i;
-      if (k > 0) ASSERT_EQ(a.reward_term(kRewThrustRate)[i], b.reward_term(kRewThrustRate)[i]);
+      if (k > 0) {
+        ASSERT_EQ(a.reward_term(kRewThrustRate)[i], b.reward_term(kRewThrustRate)[i]);
+      }
       total += a.reward_term(kRewThrustRate)[i];
     }
     prev = act;

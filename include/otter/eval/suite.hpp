@@ -30,6 +30,8 @@ struct Suite {
   // randomized-model switches randomize.enabled on.
   bool varying_current = false;
   bool randomized_model = false;
+  // faults switches [faults].enabled on, at the config's [faults] strengths.
+  bool faults = false;
 };
 
 // The task config `suite` runs under: `cfg` with the suite's condition applied (validated; the
@@ -54,7 +56,8 @@ std::vector<std::string> suite_names();
 // setting of the thesis (46 episodes, groups per setting) unless both --current options are given;
 // current-grid ignores them; varying-current is current-grid's 270 episodes under the
 // Gauss-Markov current of cfg's [current] keys, randomized-model the same under the model
-// uncertainty of cfg's [randomize] keys (each episode its own drawn Otter). Throws EvalError for an unknown name or a
+// uncertainty of cfg's [randomize] keys (each episode its own drawn Otter), faults the same under
+// the sensor faults of cfg's [faults] keys (switched on). Throws EvalError for an unknown name or a
 // half-given current.
 Suite make_suite(const std::string& name, const SuiteOptions& opt, const TaskConfig& cfg);
 
