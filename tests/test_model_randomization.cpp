@@ -561,3 +561,47 @@ TEST(ThrusterLag, ActionRatePenaltyIsOnTheCommands) {
   EXPECT_EQ(c.reward_term(kRewThrustRate)[0], 0.f);
   EXPECT_LT(c.true_state(0).n_act[0], c.model().n_max * 0.999);
 }
+
+// Everything on at once: the shaft speeds come last, after the validity flags, whether or not the
+// faults run (their observation path is another one), and the entries before them are those of
+// the env without shaft speeds, bit for bit, with sensor faults and drawn models too.
+TEST(ShaftSpeeds, LastAfterTheValidityFlagsWithFaultsAndDrawnModels) {
+  for (bool faults : {false, true})
+    for (bool flags : {false, true}) {
+      TaskConfig c;
+      c.sim.propeller = PropellerModel::lag;
+      c.faults.enabled = faults;
+      c.faults.pos_dropout_rate = 0.5;  // often, so that flags of 0 are seen
+      c.obs.valid_flags = flags;
+      c.randomize.enabled = true;
+      TaskConfig with = c;
+      with.obs.shaft_speeds = true;
+      const int n = 24;
+      DockingEnv a(c, n, 9, 1), b(with, n, 9, 1);
+      const int D = a.obs_dim();
+      ASSERT_EQ(D, 10 + (flags ? 2 : 0));
+      ASSERT_EQ(b.obs_dim(), D + 2);
+      ASSERT_EQ(task::TaskConstants::from(with).shaft_speed_row(), D);
+      const float inv = 1.0f / static_cast<float>(b.model().n_max);
+      std::vector<float> act(2 * n);
+      int dropped = 0;
+      for (int k = 0; k < 400; ++k) {
+        for (int i = 0; i < 2 * n; ++i) act[i] = rng::random_action(3, i / 2, k, i % 2);
+        a.step(act.data(), act.size());
+        b.step(act.data(), act.size());
+        for (int i = 0; i < n; ++i) {
+          const float* oa = a.obs() + i * D;
+          const float* ob = b.obs() + i * (D + 2);
+          ASSERT_EQ(std::memcmp(oa, ob, D * sizeof(float)), 0) << "step " << k << " env " << i;
+          ASSERT_EQ(ob[D], b.state().n_act[0][i] * inv) << "step " << k << " env " << i;
+          ASSERT_EQ(ob[D + 1], b.state().n_act[1][i] * inv) << "step " << k << " env " << i;
+          if (flags) dropped += ob[10] == 0.f;
+        }
+      }
+      if (faults && flags) {
+        EXPECT_GT(dropped, 0);
+      } else {
+        EXPECT_EQ(dropped, 0);
+      }
+    }
+}
