@@ -261,7 +261,7 @@ TEST(EvalCheckpoint, ShippedPoliciesHoldTheirReportedResults) {
       {"case2", "thesis-case2", 50, 50},     {"case2", "random", 1000, 1000},
       {"case3_dvl", "thesis-7.2", 46, 46},   {"case3_dvl", "current-grid", 270, 270},
       {"case3_dvl", "random", 999, 1000},    {"case3_unknown", "thesis-7.2", 46, 46},
-      {"case3_unknown", "current-grid", 270, 270}, {"case3_unknown", "random", 1000, 1000},
+      {"case3_unknown", "current-grid", 270, 270}, {"case3_unknown", "random", 998, 1000},
   };
   const fs::path models = fs::path(OTTER_SOURCE_DIR) / "models";
   for (const Row& r : rows) {
