@@ -138,7 +138,10 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
   const std::uint64_t* __restrict f_key = Faults ? fa->key : nullptr;
   float P[10] = {};
   if (Faults) std::copy_n(fa->p, 10, P);
-  [[maybe_unused]] const bool zero = Faults && fa->dvl_zero;
+  // dvl_dropout = "zero" as a bit mask (0: zero the held values, all ones: keep them): a select on
+  // a loop-invariant bool also kept GCC 12 from vectorising the loop. Same bits as the select.
+  [[maybe_unused]] const std::int32_t keep = Faults && fa->dvl_zero ? 0 : -1;
+  [[maybe_unused]] const std::int32_t zero_beta = simd::detail::as_int(P[9]) & ~keep;
 #pragma omp simd
   for (int l = 0; l < kBlock; ++l) {
     float x = px[l], y = py[l], psi = ppsi[l], u = pu[l], v = pv[l], r = pr[l];
@@ -183,12 +186,15 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       st.uniform2f(c + 1, u_dd, u_out);
       st.uniform2f(c + 2, u_dir, u_spare);
       st.normal2f(c + 3, z0, z1);
-      const bool started = n > 0;
-      const bool pd0 = (prev & kBitPosDropout) != 0, pf0 = (prev & kBitPsiFrozen) != 0, dd0 = (prev & kBitDvlDropout) != 0;
-      const bool pd = started & (pd0 ? simd::ge(u_pd, P[1]) : simd::lt(u_pd, P[0]));
-      const bool pf = started & (pf0 ? simd::ge(u_pf, P[4]) : simd::lt(u_pf, P[3]));
-      const bool dd = started & (dd0 ? simd::ge(u_dd, P[6]) : simd::lt(u_dd, P[5]));
-      const bool ol = started & !pd & simd::lt(u_out, P[2]);
+      // The chain states as 0/1 in int32 lanes, not bool: GCC 12 does not vectorise arithmetic on
+      // bools (1-bit precision), which left this loop scalar (8x the step's time).
+      const std::int32_t started = n > 0 ? 1 : 0;
+      const std::int32_t pd0 = (prev & kBitPosDropout) != 0 ? 1 : 0, pf0 = (prev & kBitPsiFrozen) != 0 ? 1 : 0,
+                         dd0 = (prev & kBitDvlDropout) != 0 ? 1 : 0;
+      const std::int32_t pd = started & (pd0 ? (simd::ge(u_pd, P[1]) ? 1 : 0) : (simd::lt(u_pd, P[0]) ? 1 : 0));
+      const std::int32_t pf = started & (pf0 ? (simd::ge(u_pf, P[4]) ? 1 : 0) : (simd::lt(u_pf, P[3]) ? 1 : 0));
+      const std::int32_t dd = started & (dd0 ? (simd::ge(u_dd, P[6]) ? 1 : 0) : (simd::lt(u_dd, P[5]) ? 1 : 0));
+      const std::int32_t ol = started & (1 - pd) & (simd::lt(u_out, P[2]) ? 1 : 0);
       // Bias: a random walk with steps of sigma sqrt(h), 0 at step 0.
       const float bx = started ? f_bx[l] + P[8] * z0 : 0.f;
       const float by = started ? f_by[l] + P[8] * z1 : 0.f;
@@ -201,8 +207,10 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       x = pd ? hx : xv + osz * co;
       y = pd ? hy : yv + osz * so;
       psi = pf ? hpsi : psi;
-            const float du = zero ? 0.f : hu, dv = zero ? 0.f : hv, dVc = zero ? 0.f : hVc;
-      const float dbeta = zero ? P[9] : hbeta;
+      using simd::detail::as_float;
+      using simd::detail::as_int;
+      const float du = as_float(as_int(hu) & keep), dv = as_float(as_int(hv) & keep), dVc = as_float(as_int(hVc) & keep);
+      const float dbeta = as_float((as_int(hbeta) & keep) | zero_beta);
       u = dd ? du : u;
       v = dd ? dv : v;
       Vc = dd ? dVc : Vc;
@@ -216,10 +224,11 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       f_hx[l] = w ? (pd ? hx : xv) : hx;
       f_hy[l] = w ? (pd ? hy : yv) : hy;
       f_hpsi[l] = w ? psi : hpsi;
-      f_hu[l] = w & !dd ? u : hu;
-      f_hv[l] = w & !dd ? v : hv;
-      f_hVc[l] = w & !dd ? Vc : hVc;
-      f_hbeta[l] = w & !dd ? beta : hbeta;
+      const bool wd = (up & (1 - dd)) != 0;  // a new DVL measurement to hold
+      f_hu[l] = wd ? u : hu;
+      f_hv[l] = wd ? v : hv;
+      f_hVc[l] = wd ? Vc : hVc;
+      f_hbeta[l] = wd ? beta : hbeta;
       valid_pos = pd ? 0.f : 1.f;
       valid_dvl = dd ? 0.f : 1.f;
     }

@@ -69,17 +69,17 @@ struct Stream {
   // Two independent standard normals in float from the one draw `counter` (Box–Muller on its two
   // 24-bit halves). Branch-free and vectorisable (simd_math.hpp), for batched per-lane use; the
   // tails are cut at 5.77 sigma (probability 8e-9), which leaves the variance exact to 1e-7.
-  void normal2f(std::uint64_t counter, float& z0, float& z1) const { normal2f_from_bits(bits(counter), z0, z1); }
+  [[gnu::always_inline]] void normal2f(std::uint64_t counter, float& z0, float& z1) const { normal2f_from_bits(bits(counter), z0, z1); }
 
   // Two independent uniforms in [0, 1) in float (24 bits each) from the one draw `counter`, the
   // halves normal2f uses. Branch-free and vectorisable; u < p is exactly false for p = 0.
-  void uniform2f(std::uint64_t counter, float& u0, float& u1) const {
+  [[gnu::always_inline]] void uniform2f(std::uint64_t counter, float& u0, float& u1) const {
     const std::uint64_t b = bits(counter);
     u0 = static_cast<float>(static_cast<std::int32_t>(b >> 40)) * 0x1.0p-24f;
     u1 = static_cast<float>(static_cast<std::int32_t>((b >> 8) & 0xffffff)) * 0x1.0p-24f;
   }
 
-  static void normal2f_from_bits(std::uint64_t b, float& z0, float& z1) {
+  [[gnu::always_inline]] static void normal2f_from_bits(std::uint64_t b, float& z0, float& z1) {
     const float u1 = static_cast<float>(static_cast<std::int32_t>(b >> 40)) * 0x1.0p-24f;  // [0, 1)
     const float u2 = static_cast<float>(static_cast<std::int32_t>((b >> 8) & 0xffffff)) * 0x1.0p-24f;
     const float r = simd::sqrt(-2.0f * simd::log(1.0f - u1));  // 1 - u1 in (0, 1], exact
