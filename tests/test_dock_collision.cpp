@@ -9,6 +9,7 @@
 
 #include "otter/docking_env.hpp"
 #include "otter/rng.hpp"
+#include "test_util.hpp"
 
 using namespace otter;
 
@@ -261,15 +262,7 @@ TEST(DockCollision, ConfigKeysAreValidated) {
   EXPECT_EQ(c.task.dock.collision, CollisionMode::fail);
   EXPECT_NE(to_toml(c.task).find("collision = \"fail\""), std::string::npos);
   EXPECT_EQ(parse_task_config(to_toml(c.task)), c.task);
-  auto error_of = [&](const std::string& set) {
-    RunConfig d;
-    try {
-      apply_override(d, set);
-    } catch (const ConfigError& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
-  };
+  const auto error_of = [](const std::string& set) { return test_util::override_error(set); };
   EXPECT_NE(error_of("dock.collision=\"crash\"").find("dock.collision"), std::string::npos);
   EXPECT_NE(error_of("dock.collision=\"crash\"").find("\"off\", \"report\" or \"fail\""), std::string::npos);
   EXPECT_NE(error_of("dock.collision=true").find("dock.collision"), std::string::npos);

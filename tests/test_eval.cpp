@@ -623,11 +623,13 @@ TEST(EvalRun, ScriptedBaselineOnTheCurrentGrid) {
   EXPECT_LT(b.docked, s.docked);
 }
 
-TEST(EvalRun, VaryingCurrentChangesTheRunsAndRepeats) {
+// A suite that is current-grid under another condition: on its 0.5 m/s cells (45 episodes, to
+// keep the test short) the scripted controller's runs differ from the grid's in most episodes and
+// repeat exactly with 2 threads.
+static void expect_grid_variant_changes_runs_and_repeats(const std::string& name) {
   TaskConfig cfg;
   Suite grid = make_suite("current-grid", SuiteOptions{}, cfg);
-  Suite vary = make_suite("varying-current", SuiteOptions{}, cfg);
-  // The 0.5 m/s cells only (45 episodes), to keep the test short.
+  Suite var = make_suite(name, SuiteOptions{}, cfg);
   auto strong = [](Suite s) {
     std::vector<Scenario> keep;
     for (const Scenario& e : s.episodes)
@@ -636,23 +638,25 @@ TEST(EvalRun, VaryingCurrentChangesTheRunsAndRepeats) {
     return s;
   };
   grid = strong(grid);
-  vary = strong(vary);
-  ASSERT_EQ(vary.episodes.size(), 45u);
+  var = strong(var);
+  ASSERT_EQ(var.episodes.size(), 45u) << name;
   ScriptedPolicy pol(cfg);
   RunOptions ro;
   ro.keep_trajectories = false;
-  const RunResult g = run_suite(cfg, grid, pol, ro), v1 = run_suite(cfg, vary, pol, ro);
+  const RunResult g = run_suite(cfg, grid, pol, ro), v1 = run_suite(cfg, var, pol, ro);
   ro.threads = 2;
-  const RunResult v2 = run_suite(cfg, vary, pol, ro);
+  const RunResult v2 = run_suite(cfg, var, pol, ro);
   int differ = 0;
   for (std::size_t i = 0; i < g.episodes.size(); ++i) {
     differ += g.episodes[i].steps != v1.episodes[i].steps || g.episodes[i].final_x != v1.episodes[i].final_x;
-    EXPECT_EQ(v1.episodes[i].steps, v2.episodes[i].steps);
-    EXPECT_EQ(v1.episodes[i].final_x, v2.episodes[i].final_x);
-    EXPECT_EQ(v1.episodes[i].outcome, v2.episodes[i].outcome);
+    EXPECT_EQ(v1.episodes[i].steps, v2.episodes[i].steps) << name;
+    EXPECT_EQ(v1.episodes[i].final_x, v2.episodes[i].final_x) << name;
+    EXPECT_EQ(v1.episodes[i].outcome, v2.episodes[i].outcome) << name;
   }
-  EXPECT_GT(differ, 40);
+  EXPECT_GT(differ, 40) << name;
 }
+
+TEST(EvalRun, VaryingCurrentChangesTheRunsAndRepeats) { expect_grid_variant_changes_runs_and_repeats("varying-current"); }
 
 // randomized-model: the grid's 270 episodes under the config's [randomize] strengths.
 TEST(EvalSuites, RandomizedModelIsTheGridUnderDrawnModels) {
@@ -685,35 +689,7 @@ TEST(EvalSuites, RandomizedModelIsTheGridUnderDrawnModels) {
   EXPECT_NE(std::find(names.begin(), names.end(), "randomized-model"), names.end());
 }
 
-TEST(EvalRun, RandomizedModelChangesTheRunsAndRepeats) {
-  TaskConfig cfg;
-  Suite grid = make_suite("current-grid", SuiteOptions{}, cfg);
-  Suite rnd = make_suite("randomized-model", SuiteOptions{}, cfg);
-  auto strong = [](Suite s) {
-    std::vector<Scenario> keep;
-    for (const Scenario& e : s.episodes)
-      if (e.init.V_c == 0.5) keep.push_back(e);
-    s.episodes = keep;
-    return s;
-  };
-  grid = strong(grid);
-  rnd = strong(rnd);
-  ASSERT_EQ(rnd.episodes.size(), 45u);
-  ScriptedPolicy pol(cfg);
-  RunOptions ro;
-  ro.keep_trajectories = false;
-  const RunResult g = run_suite(cfg, grid, pol, ro), r1 = run_suite(cfg, rnd, pol, ro);
-  ro.threads = 2;
-  const RunResult r2 = run_suite(cfg, rnd, pol, ro);
-  int differ = 0;
-  for (std::size_t i = 0; i < g.episodes.size(); ++i) {
-    differ += g.episodes[i].steps != r1.episodes[i].steps || g.episodes[i].final_x != r1.episodes[i].final_x;
-    EXPECT_EQ(r1.episodes[i].steps, r2.episodes[i].steps);
-    EXPECT_EQ(r1.episodes[i].final_x, r2.episodes[i].final_x);
-    EXPECT_EQ(r1.episodes[i].outcome, r2.episodes[i].outcome);
-  }
-  EXPECT_GT(differ, 40);
-}
+TEST(EvalRun, RandomizedModelChangesTheRunsAndRepeats) { expect_grid_variant_changes_runs_and_repeats("randomized-model"); }
 
 // faults: the grid under sensor faults. The trajectories' faults column and episodes.csv's counts
 // are the env's records (every faulty observation is a row: rows 0..T are observations 0..T),

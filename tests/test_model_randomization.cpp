@@ -18,6 +18,7 @@
 #include "otter/model.hpp"
 #include "otter/rng.hpp"
 #include "otter_paths.hpp"
+#include "test_util.hpp"
 
 using namespace otter;
 
@@ -401,15 +402,7 @@ TEST(ModelRandomization, ConfigKeysAreValidatedAndNamed) {
   apply_override(c, "randomize.enabled=true");
   EXPECT_TRUE(c.task.randomize.enabled);
   EXPECT_EQ(parse_task_config(to_toml(c.task)), c.task);
-  auto error_of = [&](const std::string& set) {
-    RunConfig d;
-    try {
-      apply_override(d, set);
-    } catch (const ConfigError& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
-  };
+  const auto error_of = [](const std::string& set) { return test_util::override_error(set); };
   auto has = [&](const std::string& set, const std::string& msg) {
     const std::string e = error_of(set);
     EXPECT_NE(e.find(msg), std::string::npos) << set << " -> " << e;

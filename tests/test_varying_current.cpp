@@ -11,6 +11,7 @@
 
 #include "otter/docking_env.hpp"
 #include "otter/rng.hpp"
+#include "test_util.hpp"
 
 using namespace otter;
 
@@ -214,14 +215,7 @@ TEST(VaryingCurrent, ConfigKeysAreValidated) {
   apply_override(c, "current.model=\"gauss-markov\"");
   EXPECT_EQ(c.task.current.model, CurrentModel::gauss_markov);
   EXPECT_EQ(parse_task_config(to_toml(c.task)), c.task);
-  auto error_of = [&](const std::string& set, RunConfig d = RunConfig{}) {
-    try {
-      apply_override(d, set);
-    } catch (const ConfigError& e) {
-      return std::string(e.what());
-    }
-    return std::string("no error");
-  };
+  const auto error_of = [](const std::string& set, RunConfig d = RunConfig{}) { return test_util::override_error(set, d); };
   EXPECT_NE(error_of("current.model=\"random-walk\"").find("current.model: expected \"constant\" or \"gauss-markov\""),
             std::string::npos);
   EXPECT_NE(error_of("current.model=1").find("current.model"), std::string::npos);
