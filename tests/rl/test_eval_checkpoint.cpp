@@ -2,6 +2,7 @@
 // trainer's own actor, deterministic and stochastic runs of the CLI, its errors, and an end-to-end
 // run of every shipped policy (models/*.pt; skipped while there is none).
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -349,6 +350,26 @@ TEST(EvalCheckpoint, ACorruptArchiveBehindAValidChecksumIsACheckpointError) {
   std::ifstream in(trained_checkpoint(), std::ios::binary);
   std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   std::string payload = bytes.substr(0, bytes.size() - 24);
+  // Some flips make LibTorch's archive reader allocate a record of many GB before it fails (13 GB
+  // measured: the OOM killer ended this test when two test suites shared the machine). Bound the
+  // address space to what the process uses plus 3 GB, so that such a record is a failed
+  // allocation (refused as a CheckpointError) instead of a machine's worth of memory.
+  long vm_kb = 0;
+  {
+    std::ifstream st("/proc/self/status");
+    for (std::string line; std::getline(st, line);)
+      if (line.rfind("VmSize:", 0) == 0) vm_kb = std::stol(line.substr(7));
+  }
+  rlimit old_as{};
+  ASSERT_EQ(getrlimit(RLIMIT_AS, &old_as), 0);
+  rlimit cap = old_as;
+  cap.rlim_cur = static_cast<rlim_t>(vm_kb + 3L * 1024 * 1024) * 1024;
+  if (old_as.rlim_cur != RLIM_INFINITY && old_as.rlim_cur < cap.rlim_cur) cap.rlim_cur = old_as.rlim_cur;
+  ASSERT_EQ(setrlimit(RLIMIT_AS, &cap), 0);
+  struct Restore {
+    rlimit r;
+    ~Restore() { setrlimit(RLIMIT_AS, &r); }
+  } restore{old_as};
   int refused = 0;
   for (std::size_t at = 100; at < payload.size(); at += payload.size() / 50) {
     std::string p = payload;
