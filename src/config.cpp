@@ -141,6 +141,9 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(reward, dock_bonus, any);
   OTTER_F(reward, fail_penalty, any);
   OTTER_F(reward, time_base_s, nonneg);
+  OTTER_F(reward, epsi_to_current, any);
+  OTTER_F(reward, epsi_cross_max, nonneg);
+  OTTER_F(reward, epsi_target_max_deg, nonneg);
 
   OTTER_F(dock, e_d_max, positive);
   OTTER_F(dock, x_min, any);
@@ -195,6 +198,7 @@ void visit_learner(V&& v, C&... cs) {
   OTTER_F(train, minutes, nonneg);
   OTTER_F(train, checkpoint_every, at_least_1);
   OTTER_F(train, log_every, at_least_1);
+  OTTER_F(train, init_from, any);
 
   // The off-policy learners: [ddpg] has the common keys, [td3] adds its own three.
 #define OTTER_OFFPOLICY(tbl)                   \
@@ -245,12 +249,12 @@ static_assert(sizeof(CurrentConfig) == 11 * 8, "update visit_task()");
 static_assert(sizeof(SensorConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(FaultConfig) == 12 * 8, "update visit_task()");
 static_assert(sizeof(ObsConfig) == 10 * 8, "update visit_task()");
-static_assert(sizeof(RewardConfig) == 21 * 8, "update visit_task()");
+static_assert(sizeof(RewardConfig) == 24 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(RandomizeConfig) == 6 * 8, "update visit_task()");
-static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 96 + 80 + 168 + 64 + 48, "update visit_task()");
+static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 96 + 80 + 192 + 64 + 48, "update visit_task()");
 static_assert(sizeof(PPOConfig) == 240, "update visit_learner()");
-static_assert(sizeof(TrainConfig) == 80, "update visit_learner()");
+static_assert(sizeof(TrainConfig) == 80 + 32, "update visit_learner()");
 static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");
 #endif
 
@@ -640,6 +644,8 @@ struct Checker {
     OTTER_R(current.speed_min, le, current.speed_max);
     OTTER_R(current.dir_min_deg, le, current.dir_max_deg);
     OTTER_R(dock.u_min, le, dock.u_max);
+    // r_epsi's target heading stays inside the heading condition of a berthing.
+    if (c.reward.epsi_to_current) OTTER_R(reward.epsi_target_max_deg, le, dock.e_psi_max_deg);
     // The varying current starts at its draw, which must lie within its saturation.
     if (c.current.model == CurrentModel::gauss_markov) OTTER_R(current.speed_max, le, current.speed_limit);
     // The delay line is a ring buffer per env of pos_delay_steps + 1 positions.
@@ -659,6 +665,9 @@ struct Checker {
     // Every minibatch needs at least one sample of the train.envs x ppo.steps_per_env batch.
     order("ppo.minibatches", c.ppo.minibatches, Cmp::le, "train.envs * ppo.steps_per_env",
           static_cast<double>(c.train.envs) * c.ppo.steps_per_env);
+    if (!c.train.init_from.empty() && c.train.algo != "ppo")
+      fail("train.init_from", "a warm start is implemented for the ppo learner only (train.algo = " + quote(c.train.algo) + ")",
+           "train.algo");
     if (c.train.total_steps == 0 && !(c.train.minutes > 0))
       fail("train.total_steps", "0 (no step limit) needs a time limit, train.minutes > 0", "train.minutes");
     for (const OffPolicyConfig* o : {&c.ddpg, &c.td3}) {

@@ -274,6 +274,7 @@ struct DockingEnv::Scratch {
   alignas(64) std::int32_t out[kBlock];
   alignas(64) std::int32_t flag[kBlock];
   alignas(64) std::int32_t coll[kBlock];  // 1: in collision with the dock's body (collide_block)
+  alignas(64) float epsi_tgt[kBlock];     // r_epsi's target heading error (task::heading_target())
   alignas(64) double ret0[kBlock];  // returns before this step
   std::int64_t nonfinite = 0, clipped = 0, diverged = 0;
   std::vector<int>* ended = nullptr;
@@ -783,6 +784,15 @@ std::int32_t DockingEnv::task_block(int b, Scratch& s) {
   const float* __restrict rn_table = rn_table_.data();
   for (int l = 0; l < kBlock; ++l) s.bad[l] = state_.nonfinite[base + l];
   std::copy_n(ret_.data() + base, kBlock, s.ret0);
+  // r_epsi's target from the current that acted during the step (before current_block moves it on).
+  // Zero when off, so that e_psi - 0 is e_psi bit for bit.
+  if (tc_.epsi_to_current) {
+    for (int l = 0; l < valid; ++l)
+      s.epsi_tgt[l] = static_cast<float>(task::heading_target(tc_, Vc_[base + l], beta_[base + l]));
+    std::fill(s.epsi_tgt + valid, s.epsi_tgt + kBlock, 0.0f);
+  } else {
+    std::fill_n(s.epsi_tgt, kBlock, 0.0f);
+  }
   std::int32_t any = 0;
   {
     const float* __restrict px = state_.eta[0].data() + base;
@@ -790,6 +800,7 @@ std::int32_t DockingEnv::task_block(int b, Scratch& s) {
     const float* __restrict ppsi = state_.eta[5].data() + base;
     const float* __restrict pu = state_.nu[0].data() + base;
     const std::int32_t* __restrict pbad = s.bad;
+    const float* __restrict ptgt = s.epsi_tgt;
     [[maybe_unused]] const std::int32_t* __restrict pcoll = s.coll;
     const float* __restrict ac0 = a_cur_[0].data() + base;
     const float* __restrict ac1 = a_cur_[1].data() + base;
@@ -818,7 +829,7 @@ std::int32_t DockingEnv::task_block(int b, Scratch& s) {
       const task::ErrorsF e = task::errors_f(t, x, y, psi);
       const float x_t = e.x_t, e_d2 = e.e_d2, e_d = e.e_d, e_psi = e.e_psi;
       const float da = std::abs(ac0[l] - ap0[l]) + std::abs(ac1[l] - ap1[l]);
-      const task::RewardF rw = task::shaping_f(t, e_d2, e_d, e_psi, edp[l], u, da);
+      const task::RewardF rw = task::shaping_f(t, e_d2, e_d, e_psi, e_psi - ptgt[l], edp[l], u, da);
       const float r_n = rn_table[n < max_steps ? n : max_steps];
       const bool dock = task::docked_f(t, e_d, x_t, e_psi, u);
       const bool inb = task::in_bounds_f(t, x, y);

@@ -367,6 +367,8 @@ TEST(Validation, EachRuleNamesItsKeyAndLine) {
       {"[reward]\ns_ed = 0", "reward.s_ed"},
       {"[obs]\npos_scale = 0", "obs.pos_scale"},
       {"[obs]\ncurrent_dir_scale_deg = -60", "obs.current_dir_scale_deg"},
+      {"[reward]\nepsi_cross_max = -0.1", "reward.epsi_cross_max"},
+      {"[reward]\nepsi_target_max_deg = 50\nepsi_to_current = true", "reward.epsi_target_max_deg"},  // > 45
       {"[dock]\nu_max = -0.1", "dock.u_max"},
       {"[dock]\ne_d_max = 0", "dock.e_d_max"},
       {"[ppo]\ngamma = 0", "ppo.gamma"},
@@ -395,6 +397,12 @@ TEST(Validation, MoreMinibatchesThanSamplesNamesTheKeys) {
   const std::string err = parse_error("[train]\nenvs = 2\n[ppo]\nsteps_per_env = 4\nminibatches = 9\n");
   expect_contains(err, {"x.toml:5: ppo.minibatches:", "train.envs * ppo.steps_per_env", "got 9.0 vs 8.0"});
   EXPECT_NO_THROW(parse_run_config("[train]\nenvs = 2\n[ppo]\nsteps_per_env = 4\nminibatches = 8\n"));
+}
+
+TEST(Validation, WarmStartIsForPpoOnly) {
+  const std::string err = parse_error("[train]\ninit_from = \"models/case1.pt\"\nalgo = \"td3\"\n");
+  expect_contains(err, {"x.toml:2: train.init_from:", "ppo learner only"});
+  EXPECT_NO_THROW(parse_run_config("[train]\ninit_from = \"models/case1.pt\"\n"));
 }
 
 TEST(Validation, NoStepLimitNeedsATimeLimit) {
@@ -546,6 +554,7 @@ TEST(RoundTrip, EveryKeyIsComparedAndRoundTripsExactly) {
       else if (auto* s = n.as_string()) value = "\"" + s->get() + "x\"";
       else if (auto* a = n.as_array()) value = "[" + std::to_string(a->size() ? **a->get(0)->as_integer() : 1) + ", 7]";
       ASSERT_FALSE(value.empty()) << key;
+      if (key == "train.init_from" && algo != "ppo") return;  // PPO only (Validation.WarmStartIsForPpoOnly)
       RunConfig c = def;
       ASSERT_NO_THROW(apply_override(c, key + "=" + value)) << key << "=" << value;
       EXPECT_NE(c, def) << key;

@@ -96,6 +96,40 @@ TEST(SpeedLimit, CostsOnlyAboveTheLimit) {
   EXPECT_EQ(task::shaping(off, e, e.e_d + 0.01, 3.0, 10, 0.0).over, 0.0);
 }
 
+// heading_target(): r_epsi's target is 0 in the thesis's task, and with reward.epsi_to_current the
+// heading error closest to 0 whose cross current is at most epsi_cross_max, within the limit.
+TEST(HeadingTarget, PointsDownCurrentOnlyAsFarAsTheCrossCurrentNeeds) {
+  TaskConfig c;
+  const double deg = task::kPi / 180.0;
+  const task::TaskConstants off = task::TaskConstants::from(c);
+  EXPECT_EQ(task::heading_target(off, 0.5, 120.0 * deg), 0.0);
+  c.reward.epsi_to_current = true;  // epsi_cross_max 0.1 m/s, epsi_target_max 40 deg, psi_d 180 deg
+  const task::TaskConstants t = task::TaskConstants::from(c);
+  auto target_deg = [&](double V, double beta_deg) { return task::heading_target(t, V, beta_deg * deg) / deg; };
+  // Along the dock line, or too weak to matter: straight in.
+  EXPECT_EQ(target_deg(0.5, 180.0), 0.0);
+  EXPECT_EQ(target_deg(0.1, 120.0), 0.0);
+  EXPECT_EQ(target_deg(0.0, 200.0), 0.0);
+  // 0.5 m/s towards 150 deg: d = ssa(180 - 150) = 30 deg, band half width asin(0.2) = 11.54 deg.
+  const double w = std::asin(0.2) / deg;
+  EXPECT_NEAR(target_deg(0.5, 150.0), 30.0 - w, 1e-9);
+  EXPECT_NEAR(target_deg(0.5, 210.0), -(30.0 - w), 1e-9);  // mirror image
+  // At the target the cross current is exactly epsi_cross_max.
+  const double e = task::heading_target(t, 0.5, 150.0 * deg), psi = t.psi_d - e;
+  EXPECT_NEAR(std::abs(0.5 * std::sin(150.0 * deg - psi)), 0.1, 1e-12);
+  // 0.2 m/s towards 140 deg: a wide band, asin(0.5) = 30 deg, so only 10 deg down-current.
+  EXPECT_NEAR(target_deg(0.2, 140.0), 10.0, 1e-9);
+  // 0.5 m/s towards 120 deg wants 60 - 11.5 = 48.5 deg: limited to 40.
+  EXPECT_NEAR(target_deg(0.5, 120.0), 40.0, 1e-9);
+  EXPECT_NEAR(target_deg(0.5, 240.0), -40.0, 1e-9);
+  // r_epsi pays its full amplitude at the target and less straight in.
+  const task::Errors at = task::errors(t, 2.0, 0.0, t.psi_d - 40.0 * deg);
+  const task::Errors straight = task::errors(t, 2.0, 0.0, t.psi_d);
+  EXPECT_NEAR(task::shaping(t, at, 2.1, 0.2, 10, 0.0, 40.0 * deg).epsi, t.C_epsi, 1e-12);
+  EXPECT_LT(task::shaping(t, straight, 2.1, 0.2, 10, 0.0, 40.0 * deg).epsi, 1e-3 * t.C_epsi);  // exp(-8.4)
+  EXPECT_NEAR(task::shaping(t, straight, 2.1, 0.2, 10, 0.0).epsi, t.C_epsi, 1e-12);
+}
+
 // decode_observation() undoes observation() (x2 and x1) up to float rounding of the scaled row.
 TEST(Observation, DecodeInvertsTheScaling) {
   for (bool measured : {true, false}) {

@@ -202,7 +202,7 @@ TEST(EnvTaskF, ShapingMatchesTheDoubleFormulas) {
     const float da = static_cast<float>(s.uniform(8 * k + 4, 0, 2));
     const task::ErrorsF ef = task::errors_f(tf, x, y, psi);
     const float e_prev = ef.e_d + static_cast<float>(s.uniform(8 * k + 5, -0.1, 0.1));
-    const task::RewardF rf = task::shaping_f(tf, ef.e_d2, ef.e_d, ef.e_psi, e_prev, u, da);
+    const task::RewardF rf = task::shaping_f(tf, ef.e_d2, ef.e_d, ef.e_psi, ef.e_psi, e_prev, u, da);
     const task::Errors e = task::errors(tc, x, y, psi);
     const task::Reward r = task::shaping(tc, e, e_prev, u, 1, da);
     // Skip points where a condition flips within float rounding.
@@ -342,11 +342,12 @@ TEST(DockingEnvFast, SuccessDecisionsMatchTheDoubleReferenceAtBoundaries) {
   EXPECT_GT(not_docked, n / 4);
 }
 
-TEST(DockingEnvFast, RewardTermsFollowTheFormulasOnTheTrueState) {
-  // Each float term equals the double formula evaluated on the env's true states (within float
-  // rounding), away from the measure-zero switching points of its conditions.
-  const TaskConfig cfg;
+// Each float term of the env equals the double formula evaluated on its true states (within float
+// rounding), away from the measure-zero switching points of its conditions, over 300 steps of
+// random actions. shifted_paid: how many checked steps paid r_epsi with a target heading other than 0.
+void expect_reward_terms_follow_the_formulas(const TaskConfig& cfg, int& shifted_paid) {
   const int n = 256;
+  shifted_paid = 0;
   DockingEnv env(cfg, n, 4, 2);
   const task::TaskConstants tc = task::TaskConstants::from(cfg);
   std::vector<float> act(2 * n), prev_act(2 * n);
@@ -362,7 +363,11 @@ TEST(DockingEnvFast, RewardTermsFollowTheFormulasOnTheTrueState) {
       act[2 * i + 1] = rng::random_action(3, i, k, 1);
     }
     std::vector<int> steps_before(n);
-    for (int i = 0; i < n; ++i) steps_before[i] = env.episode_step(i);
+    std::vector<double> target(n);  // r_epsi's target from the current acting during the step
+    for (int i = 0; i < n; ++i) {
+      steps_before[i] = env.episode_step(i);
+      target[i] = task::heading_target(tc, env.current_speed(i), env.current_dir(i));
+    }
     env.step(act.data(), act.size());
     for (int i = 0; i < n; ++i) {
       if (env.outcome()[i] != 0 || steps_before[i] == 0) {  // ended, or first step (a_prev from init)
@@ -373,7 +378,7 @@ TEST(DockingEnvFast, RewardTermsFollowTheFormulasOnTheTrueState) {
       const VesselState v = env.true_state(i);
       const task::Errors e = task::errors(tc, v.eta[0], v.eta[1], v.eta[5]);
       const double da = std::abs(double(act[2 * i]) - prev_act[2 * i]) + std::abs(double(act[2 * i + 1]) - prev_act[2 * i + 1]);
-      const task::Reward r = task::shaping(tc, e, e_prev[i], v.nu[0], env.episode_step(i), da);
+      const task::Reward r = task::shaping(tc, e, e_prev[i], v.nu[0], env.episode_step(i), da, target[i]);
       const bool switching = std::abs(e.e_d - e_prev[i]) < 1e-5 || std::abs(e.e_d - tc.e_d_near) < 1e-5 ||
                              std::abs(std::abs(e.e_psi) - task::kPi / 2) < 1e-5;
       e_prev[i] = e.e_d;
@@ -388,8 +393,31 @@ TEST(DockingEnvFast, RewardTermsFollowTheFormulasOnTheTrueState) {
       ASSERT_NEAR(env.reward_term(kRewThrustRate)[i], r.adot, tol * (1 + std::abs(r.adot)));
       ASSERT_NEAR(env.reward_term(kRewOverspeed)[i], r.over, tol * (1 + std::abs(r.over)));
       ++checked;
+      if (r.epsi > 1e-3 && target[i] != 0.0) ++shifted_paid;
     }
     prev_act = act;
   }
   EXPECT_GT(checked, 300 * n / 2);
+}
+
+TEST(DockingEnvFast, RewardTermsFollowTheFormulasOnTheTrueState) {
+  int shifted = -1;
+  expect_reward_terms_follow_the_formulas(TaskConfig{}, shifted);
+  EXPECT_EQ(shifted, 0);  // the thesis's target: e_psi = 0
+}
+
+TEST(DockingEnvFast, HeadingRewardFollowsItsTargetInTheCurrent) {
+  // reward.epsi_to_current: r_epsi pays for the heading target of the current acting during the
+  // step (task::heading_target()). Starts within e_d_near of the dock, so that r_epsi is paid, in
+  // strong cross currents, so that the target is mostly not 0.
+  TaskConfig cfg;
+  cfg.reward.epsi_to_current = true;
+  cfg.init.x0_min = 1.5;
+  cfg.init.x0_max = 2.5;
+  cfg.init.y0_min = -1.5;
+  cfg.init.y0_max = 1.5;
+  cfg.current.speed_min = 0.3;
+  int shifted = 0;
+  expect_reward_terms_follow_the_formulas(cfg, shifted);
+  EXPECT_GT(shifted, 1000);
 }

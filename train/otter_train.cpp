@@ -193,7 +193,7 @@ struct Options {
   double minutes = -1;
   std::int64_t seed = -1;
   int threads = -1;
-  std::string run_dir, resume, algo;
+  std::string run_dir, resume, algo, init_from;
   // Distributed (flags override torchrun's environment variables).
   std::string master_addr, ifname;
   int master_port = -1, world_size = -1, rank = -1, local_rank = -1;
@@ -218,6 +218,15 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
   constexpr bool off_policy = std::is_same_v<Learner, OffPolicyTrainer>;
   const int rank = comm ? comm->rank() : 0, world = comm ? comm->size() : 1;
   const bool writer = rank == 0;
+  // Before the run directory exists: a checkpoint that does not fit leaves nothing behind.
+  if (resume_from.empty() && !cfg.train.init_from.empty()) {
+    if constexpr (std::is_same_v<Learner, Trainer>) {
+      tr.warm_start(cfg.train.init_from);
+      if (!comm || comm->rank() == 0)
+        std::fprintf(stderr, "warm start from %s (networks and normaliser statistics; fresh optimiser and schedule)\n",
+                     cfg.train.init_from.c_str());
+    }
+  }
   if (writer) {
     fs::create_directories(run_dir / "checkpoints");
     remove_stale_temp_files(run_dir);
@@ -369,6 +378,9 @@ int main(int argc, char** argv) {
   app.add_option("--threads", o.threads, "learner worker threads (train.threads; 0 = all cores)")->check(CLI::NonNegativeNumber);
   app.add_option("--algo", o.algo, "learner: ppo, ddpg or td3 (train.algo; default ppo)");
   app.add_option("--run-dir", o.run_dir, "run directory (default runs/<timestamp>)");
+  app.add_option("--init-from", o.init_from,
+                 "warm start (PPO): start from the networks and normaliser of this checkpoint, e.g. models/case3_dvl.pt, "
+                 "with a fresh optimiser and schedule (train.init_from)");
   app.add_option("--resume", o.resume, "continue the run in this directory from checkpoints/latest.pt");
   auto* dist = app.add_option_group("distributed", "one rank of a data-parallel job (PPO; the flags override torchrun's variables)");
   dist->add_option("--master-addr", o.master_addr, "address of rank 0's rendezvous store (MASTER_ADDR; default 127.0.0.1)");
@@ -419,8 +431,10 @@ int main(int argc, char** argv) {
   std::string resume_from;
   try {
     if (!o.resume.empty()) {
-      if (!o.configs.empty() || !o.sets.empty() || o.seed >= 0 || !o.run_dir.empty() || !o.algo.empty())
-        throw ConfigError("--resume continues a run with its own config: --config, --set, --seed, --algo and --run-dir are not allowed");
+      if (!o.configs.empty() || !o.sets.empty() || o.seed >= 0 || !o.run_dir.empty() || !o.algo.empty() ||
+          !o.init_from.empty())
+        throw ConfigError("--resume continues a run with its own config: --config, --set, --seed, --algo, --run-dir and "
+                          "--init-from are not allowed");
       run_dir = o.resume;
       resume_from = (run_dir / "checkpoints" / "latest.pt").string();
       if (comm) {
@@ -449,6 +463,7 @@ int main(int argc, char** argv) {
     } else {
       if (!o.configs.empty()) cfg = load_run_config_files(o.configs);
       if (!o.algo.empty()) cfg.train.algo = o.algo;  // before the overrides, which may set its keys
+      if (!o.init_from.empty()) cfg.train.init_from = o.init_from;
       for (const auto& s : o.sets) apply_override(cfg, s);
       if (o.envs > 0) cfg.train.envs = o.envs;
       if (o.seed >= 0) cfg.train.seed = static_cast<std::uint64_t>(o.seed);

@@ -176,6 +176,14 @@ struct RewardConfig {
   // are given per time_base_s seconds of simulated time and each is scaled by h / time_base_s,
   // so that one second of behaviour earns the same at every control rate (terminal g, f unscaled).
   double time_base_s = 0.05;  // [s]
+  // r_epsi's target heading (beyond the thesis, docs/docking-task.md §7). false: e_psi = 0, the
+  // dock's heading (the thesis). true: the heading error closest to 0 at which the current's
+  // component across the hull, V_c sin(beta_c - psi), is at most epsi_cross_max, limited to
+  // abs(e_psi) <= epsi_target_max_deg (task::heading_target()): in a cross current a slow
+  // berthing is possible only pointing down-current (docs/training.md, the berthing window).
+  bool epsi_to_current = false;
+  double epsi_cross_max = 0.1;        // [m/s]
+  double epsi_target_max_deg = 40.0;  // [deg], <= dock.e_psi_max_deg
 };
 
 // [dock]: the success conditions of §8, all at once, and the dock's solid body: a rectangle
@@ -327,6 +335,11 @@ struct TrainConfig {
   double minutes = 0.0;             // [min]
   int checkpoint_every = 10;        // iterations between checkpoints (latest.pt; every 10th also kept as iter_N.pt)
   int log_every = 1;                // iterations between progress lines on stderr
+  // Warm start (PPO): "" or a PPO checkpoint (a run's .pt or a shipped models/*.pt) whose actor,
+  // critic, log_std and normaliser statistics start this run; the optimiser, the iteration count,
+  // the schedules and the env start fresh. For curricula: a policy trained on one task file,
+  // fine-tuned on a harder one. The networks and obs_dim must match (else CheckpointError).
+  std::string init_from;
 };
 
 // A whole run: task + learner + run settings. A task file may hold only the task tables.

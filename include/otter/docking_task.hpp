@@ -61,6 +61,10 @@ struct TaskConstants {
   double C_ed, C_edd, K, C_epsi, C_u, C_n, C_adot, s_ed, s_epsi, s_u, alpha, beta;
   double u_d_far, u_d_near, e_d_near, C_over, u_over, dock_bonus, fail_penalty;
   bool u_only_approaching;
+  // r_epsi's target (reward.epsi_to_current): on/off, the largest cross current [m/s], the
+  // largest target heading error [rad]
+  bool epsi_to_current;
+  double epsi_cross_max, epsi_target_max;
   // success
   double dock_e_d_max, dock_x_min, dock_u_min, dock_u_max, dock_e_psi_max;
   // the dock's body and the hull's footprint (§8): collision mode, body half width and depth
@@ -108,6 +112,9 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.C_over = k * r.C_over;
   t.u_over = r.u_over;
   t.u_only_approaching = r.u_only_approaching;
+  t.epsi_to_current = r.epsi_to_current;
+  t.epsi_cross_max = r.epsi_cross_max;
+  t.epsi_target_max = deg2rad(r.epsi_target_max_deg);
   t.beta = r.beta; t.u_d_far = r.u_d_far; t.u_d_near = r.u_d_near; t.e_d_near = r.e_d_near;
   t.dock_bonus = r.dock_bonus; t.fail_penalty = r.fail_penalty;
   t.dock_e_d_max = c.dock.e_d_max;
@@ -230,6 +237,24 @@ inline bool collision(const TaskConstants& t, const Errors& e, double psi, doubl
   return !berth;
 }
 
+// r_epsi's target heading error [rad] in a current of speed V_c [m/s] flowing towards beta_c [rad]
+// (§7, reward.epsi_to_current; 0 when that is off). At heading error e (psi = psi_d - e) the
+// current's component across the hull is V_c sin(e - d), with d = ssa(psi_d - beta_c) the heading
+// error that points down-current. The target is the e closest to 0 with abs(V_c sin(e - d)) <=
+// epsi_cross_max (0 if e = 0 already qualifies, else d minus the half width
+// w = asin(epsi_cross_max / V_c) of that band on the side of 0), limited to abs(e) <=
+// epsi_target_max. Beyond abs(d) > 90 deg (a current from the dock, never drawn by the cases) the
+// band about the up-current heading d -/+ pi is the nearer one and is used instead.
+inline double heading_target(const TaskConstants& t, double V_c, double beta_c) {
+  if (!t.epsi_to_current || !(V_c > t.epsi_cross_max)) return 0.0;
+  double d = ssa(t.psi_d - beta_c);
+  if (d > kPi / 2) d -= kPi;
+  if (d < -kPi / 2) d += kPi;
+  const double w = std::asin(t.epsi_cross_max / V_c);
+  const double e = std::abs(d) <= w ? 0.0 : (d > 0 ? d - w : d + w);
+  return std::clamp(e, -t.epsi_target_max, t.epsi_target_max);
+}
+
 // Reward terms of §7 and the project's speed limit r_over, each as it enters the sum:
 // total = ed + ed_dot + epsi + u - n - adot - over + terminal.
 struct Reward {
@@ -238,9 +263,10 @@ struct Reward {
 };
 
 // e_d_prev: e_d of the previous step; step: the step number n after this step (1-based);
-// da_sum: |da_left| + |da_right| of the normalised action since the last step.
+// da_sum: |da_left| + |da_right| of the normalised action since the last step; e_psi_target:
+// r_epsi's target, heading_target() of the current that acted during the step.
 inline Reward shaping(const TaskConstants& t, const Errors& e, double e_d_prev, double u, int step,
-                      double da_sum) {
+                      double da_sum, double e_psi_target = 0.0) {
   Reward rw{};
   const double e_d_dot = (e.e_d - e_d_prev) / t.h;
   const bool approaching = e_d_dot < 0.0;
@@ -249,7 +275,8 @@ inline Reward shaping(const TaskConstants& t, const Errors& e, double e_d_prev, 
               : 0.0;
   rw.ed_dot = -(t.C_edd / 2.0) * (std::tanh(t.K * e_d_dot) + 1.0);
   rw.epsi = (e.e_d <= t.e_d_near && approaching)
-                ? t.C_epsi * std::exp(-e.e_psi * e.e_psi / (2.0 * t.s_epsi * t.s_epsi))
+                ? t.C_epsi * std::exp(-(e.e_psi - e_psi_target) * (e.e_psi - e_psi_target) /
+                                      (2.0 * t.s_epsi * t.s_epsi))
                 : 0.0;
   const double u_d = e.e_d >= t.e_d_near ? t.u_d_far : t.u_d_near;
   const double du = u - u_d;
@@ -459,8 +486,9 @@ inline std::int32_t near_boundary(const TaskConstantsF& t, float e_d, float x_t,
 struct RewardF {
   float ed, ed_dot, epsi, u, adot, over;
 };
-inline RewardF shaping_f(const TaskConstantsF& t, float e_d2, float e_d, float e_psi, float e_d_prev, float u,
-                         float da_sum) {
+// de_psi: e_psi minus r_epsi's target (e_psi itself when reward.epsi_to_current is off).
+inline RewardF shaping_f(const TaskConstantsF& t, float e_d2, float e_d, float e_psi, float de_psi, float e_d_prev,
+                         float u, float da_sum) {
   RewardF rw;
   const float e_d_dot = (e_d - e_d_prev) * t.inv_h;
   using namespace simd;
@@ -469,7 +497,7 @@ inline RewardF shaping_f(const TaskConstantsF& t, float e_d2, float e_d, float e
   const float g_ed = t.C_ed * simd::exp(-e_d2 * t.inv_2s_ed2);
   rw.ed = (le(ae, t.half_pi) & approaching) ? g_ed : 0.0f;
   rw.ed_dot = -t.C_edd * simd::logistic(t.two_K * e_d_dot);
-  const float g_epsi = t.C_epsi * simd::exp(-(e_psi * e_psi) * t.inv_2s_epsi2);
+  const float g_epsi = t.C_epsi * simd::exp(-(de_psi * de_psi) * t.inv_2s_epsi2);
   rw.epsi = (le(e_d, t.e_d_near) & approaching) ? g_epsi : 0.0f;
   const float u_d = ge(e_d, t.e_d_near) ? t.u_d_far : t.u_d_near;
   const float du = u - u_d;

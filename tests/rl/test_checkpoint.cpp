@@ -121,6 +121,67 @@ TEST(Checkpoint, MissingExtraAndMismatchedTensorsAreNamed) {
   fs::remove_all(dir);
 }
 
+// train.init_from: a new run takes the networks and the normaliser statistics of a checkpoint
+// (also one written for another number of envs) and nothing else: fresh optimiser, iteration 0.
+TEST(Checkpoint, WarmStartTakesTheNetworksAndNormalisersOnly) {
+  configure_threads(1);
+  auto dir = temp_dir("warm");
+  toy::PointMass env_a(32);
+  Trainer a(small_config(), env_a);
+  a.iterate();
+  a.iterate();
+  const auto path = (dir / "a.pt").string();
+  a.save_checkpoint(path);
+  const TensorDict da = a.state_dict();
+
+  RunConfig cb = small_config();
+  cb.train.seed = 12;
+  toy::PointMass env_b(8);
+  Trainer b(cb, env_b);
+  const TensorDict before = b.state_dict();
+  b.warm_start(path);
+  const TensorDict db = b.state_dict();
+  int params = 0;
+  for (const auto& [k, t] : da) {
+    if (k.rfind("model.", 0) != 0) continue;
+    EXPECT_TRUE(torch::equal(t, db.at(k))) << k;
+    EXPECT_FALSE(torch::equal(t, before.at(k))) << k << " (the runs start from other weights)";
+    ++params;
+  }
+  EXPECT_GT(params, 4);
+  // The observation statistics continue from a's, with b's first observations (8 envs) added.
+  EXPECT_EQ(db.at("obs_rms.count").item<double>(), da.at("obs_rms.count").item<double>() + 8);
+  EXPECT_TRUE(torch::equal(db.at("ret_rms.mean"), da.at("ret_rms.mean")));
+  EXPECT_TRUE(torch::equal(db.at("ret_rms.var"), da.at("ret_rms.var")));
+  EXPECT_TRUE(torch::equal(db.at("ret_rms.returns"), torch::zeros({8}, torch::kFloat64)));
+  EXPECT_EQ(b.iteration(), 0);
+  EXPECT_EQ(b.global_step(), 0);
+  for (const auto& [k, t] : db) {
+    if (k.rfind("optim.", 0) != 0) continue;
+    EXPECT_TRUE(torch::equal(t, before.at(k))) << k << " (a fresh optimiser)";
+  }
+  b.iterate();
+  EXPECT_EQ(b.iteration(), 1);
+
+  // Another network, or another learner's checkpoint: refused, naming the key and the difference.
+  RunConfig wide = small_config();
+  wide.ppo.actor_hidden = {32, 64};
+  toy::PointMass env_c(8);
+  Trainer c(wide, env_c);
+  std::string msg = error_of([&] { c.warm_start(path); });
+  EXPECT_NE(msg.find("train.init_from"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("model.actor.0.bias"), std::string::npos) << msg;
+  RunConfig relu = small_config();
+  relu.ppo.activation = "relu";
+  toy::PointMass env_d(8);
+  Trainer d(relu, env_d);
+  msg = error_of([&] { d.warm_start(path); });
+  EXPECT_NE(msg.find("another activation"), std::string::npos) << msg;
+  msg = error_of([&] { d.warm_start((dir / "missing.pt").string()); });
+  EXPECT_NE(msg.find("missing.pt"), std::string::npos) << msg;
+  fs::remove_all(dir);
+}
+
 TEST(Checkpoint, CorruptOrTruncatedFilesGiveClearErrors) {
   configure_threads(1);
   auto dir = temp_dir("corrupt");

@@ -179,6 +179,35 @@ TEST(OtterTrainCli, SigtermFinishesTheIterationAndCheckpoints) {
   fs::remove(log);
 }
 
+// --init-from (train.init_from): the new run starts from the checkpoint's networks, records the
+// key in its config, and resumes without reading that file again (it may be gone by then).
+TEST(OtterTrainCli, WarmStartRecordsItsSourceAndResumesWithoutIt) {
+  ASSERT_TRUE(fs::exists(kExe)) << kExe;
+  const fs::path src = fresh_dir("warm_src"), dir = fresh_dir("warm"), log = dir.string() + ".log";
+  ASSERT_EQ(run({"--envs", "64", "--total-steps", "4096", "--seed", "4", "--threads", "1", "--run-dir", src.string()}, log), 0)
+      << slurp(log);
+  const fs::path init = src.string() + ".pt";
+  fs::copy_file(src / "checkpoints" / "latest.pt", init, fs::copy_options::overwrite_existing);
+  ASSERT_EQ(run({"--envs", "32", "--total-steps", "2048", "--seed", "5", "--threads", "1", "--run-dir", dir.string(),
+                 "--init-from", init.string()},
+                log),
+            0)
+      << slurp(log);
+  EXPECT_NE(slurp(log).find("warm start from " + init.string()), std::string::npos) << slurp(log);
+  EXPECT_EQ(load_run_config((dir / "config.toml").string()).train.init_from, init.string());
+  fs::remove(init);
+  ASSERT_EQ(run({"--resume", dir.string(), "--total-steps", "4096"}, log), 0) << slurp(log);
+  EXPECT_EQ(tensor_int(load_tensors((dir / "checkpoints" / "latest.pt").string()).at("progress.iteration")), 2);
+  // A file that is not there: exit 3 naming it, and no run directory is left behind.
+  const fs::path none = fresh_dir("warm_none");
+  EXPECT_EQ(run({"--envs", "32", "--run-dir", none.string(), "--init-from", init.string()}, log), 3);
+  EXPECT_NE(slurp(log).find(init.string()), std::string::npos) << slurp(log);
+  EXPECT_FALSE(fs::exists(none / "checkpoints"));
+  EXPECT_EQ(run({"--resume", dir.string(), "--init-from", init.string()}, log), 1);
+  for (const fs::path& p : {src, dir, none}) fs::remove_all(p);
+  fs::remove(log);
+}
+
 TEST(OtterTrainCli, BadArgumentsGiveExitCode1AndAMessage) {
   const fs::path dir = fresh_dir("bad"), log = dir.string() + ".log";
   EXPECT_EQ(run({"--set", "ppo.no_such_key=1", "--run-dir", dir.string()}, log), 1);

@@ -397,6 +397,50 @@ TensorDict Trainer::local_state_dict() const {
   return d;
 }
 
+void Trainer::warm_start(const std::string& path) {
+  const std::string source = path + " (train.init_from)";
+  const TensorDict d = load_tensors(path);
+  const std::string algo = check_format_version(d, source);
+  if (algo != "ppo")
+    throw CheckpointError("train.init_from: checkpoint '" + path + "' was written by the " + algo +
+                          " learner; a warm start takes a PPO checkpoint");
+  // The networks' and normalisers' entries of this run's own checkpoint, compared by name, dtype
+  // and shape, and the network's description (activation, hidden sizes, normalisation).
+  TensorDict own;
+  save_policy(own, model_, cfg_.ppo);
+  obs_norm_.save(own, "obs_rms");
+  rew_scale_.save(own, "ret_rms");
+  DictSpec expected;
+  TensorDict got;
+  for (const auto& [k, v] : own) {
+    const bool take = k.rfind("model.", 0) == 0 || k.rfind("obs_rms.", 0) == 0 ||
+                      (k.rfind("ret_rms.", 0) == 0 && k != "ret_rms.returns");
+    if (!take) continue;
+    expected[k] = TensorSpec{v.scalar_type(), v.sizes().vec()};
+    got[k] = require_tensor(d, k, source);
+  }
+  check_layout(got, expected, source);
+  for (const char* k : {"meta.obs_dim", "meta.act_dim", "meta.actor_hidden", "meta.critic_hidden", "meta.activation",
+                        "meta.norm_obs", "meta.obs_clip"}) {
+    const torch::Tensor& a = require_tensor(d, k, source);
+    const torch::Tensor& b = own.at(k);
+    if (a.scalar_type() != b.scalar_type() || !a.sizes().equals(b.sizes()) || !torch::equal(a, b))
+      throw CheckpointError("train.init_from: checkpoint '" + path + "' has another " + std::string(k + 5) +
+                            " than this run's networks (" + k + ")");
+  }
+  for (const auto& [k, v] : got)
+    if (v.is_floating_point() && !torch::isfinite(v).all().item<bool>())
+      throw CheckpointError("train.init_from: checkpoint '" + path + "': tensor '" + k + "' is not finite");
+  load_policy_params(model_, got);
+  obs_norm_.load(got, "obs_rms");
+  got["ret_rms.returns"] = own.at("ret_rms.returns");  // this run's (zero) running returns
+  rew_scale_.load(got, "ret_rms");
+  if (comm_)
+    merge_obs_dist(env_obs_);
+  else
+    obs_norm_.update(env_obs_);
+}
+
 bool Trainer::load_state_dict(const TensorDict& d_in, const std::string& source) {
   check_format_version(d_in, source);
   // A distributed checkpoint: the same number of ranks, and this rank's own part.

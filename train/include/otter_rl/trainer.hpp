@@ -87,6 +87,12 @@ class Trainer {
   bool load_state_dict(const TensorDict& d, const std::string& source = "<dict>");
   void save_checkpoint(const std::string& path) const { save_tensors(path, state_dict()); }
   bool load_checkpoint(const std::string& path) { return load_state_dict(load_tensors(path), path); }
+  // train.init_from, for a new run (not on resume, which loads everything): the actor, critic,
+  // log_std and the normaliser statistics (observations and returns) of the PPO checkpoint at
+  // `path`; the first observations then enter the loaded statistics. The optimiser, iteration and
+  // schedules stay fresh. CheckpointError (naming train.init_from) if it is not a PPO checkpoint
+  // of the same networks and observation size. Distributed: collective, every rank reads `path`.
+  void warm_start(const std::string& path);
 
   ActorCritic& model() { return model_; }
   const ObsNormalizer& obs_normalizer() const { return obs_norm_; }
