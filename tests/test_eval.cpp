@@ -17,6 +17,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "otter/docking_env.hpp"
 #include "otter/eval.hpp"
 #include "test_util.hpp"
 
@@ -565,6 +566,10 @@ TEST(EvalRun, ScriptedBaselineDocksThesis71AndWritesTheFiles) {
     EXPECT_FALSE(rw[col("time_to_dock")].empty());
     EXPECT_EQ(rw[col("collisions")], "0");
     EXPECT_TRUE(rw[col("collision_speed")].empty());
+    // No drawn model without randomize.enabled: the model columns are empty, and last.
+    EXPECT_TRUE(rw[col("payload_mass_kg")].empty());
+    EXPECT_TRUE(rw[col("thrust_right_factor")].empty());
+    EXPECT_EQ(col("thrust_right_factor"), hdr.size() - 1);
   }
   for (int k = 0; k < 5; ++k) {
     const auto tr = read_csv(dir / "trajectories" / trajectory_filename(k));
@@ -690,6 +695,75 @@ TEST(EvalSuites, RandomizedModelIsTheGridUnderDrawnModels) {
 }
 
 TEST(EvalRun, RandomizedModelChangesTheRunsAndRepeats) { expect_grid_variant_changes_runs_and_repeats("randomized-model"); }
+
+// The column of `name` in a CSV's header row (fails the test if absent).
+static std::size_t column(const std::vector<std::string>& hdr, const std::string& name) {
+  const auto it = std::find(hdr.begin(), hdr.end(), name);
+  if (it == hdr.end()) ADD_FAILURE() << "no column " << name;
+  return static_cast<std::size_t>(it - hdr.begin());
+}
+
+// randomized-model: episodes.csv holds the Otter each episode drew, the one the env built for it
+// (a fresh env with the runner's setup reports the same factors), within the configured strengths.
+TEST(EvalRun, RandomizedModelWritesEachEpisodesDrawnModel) {
+  TaskConfig cfg;
+  cfg.randomize.payload_mass_frac = 0.3;  // not the defaults, so that the bounds are the config's
+  cfg.randomize.thrust_frac = 0.05;
+  Suite s = make_suite("randomized-model", SuiteOptions{}, cfg);
+  s.episodes.resize(8);  // keep the test short
+  ScriptedPolicy pol(cfg);
+  RunOptions ro;
+  ro.keep_trajectories = false;
+  const RunResult r = run_suite(cfg, s, pol, ro);
+  const fs::path dir = temp_dir("randomized");
+  RunInfo info;
+  info.config_toml = to_toml(suite_task_config(s, cfg));
+  write_outputs(dir.string(), info, s, r);
+  const auto rows = read_csv(dir / "episodes.csv");
+  ASSERT_EQ(rows.size(), 9u);
+  const auto& hdr = rows[0];
+  const char* names[6] = {"payload_mass_kg", "payload_dx_m", "payload_dy_m", "damping_factor", "thrust_left_factor",
+                          "thrust_right_factor"};
+  std::size_t c[6];
+  for (int j = 0; j < 6; ++j) c[j] = column(hdr, names[j]);
+  EXPECT_EQ(c[0], column(hdr, "dvl_dropout_steps") + 1);  // appended after the existing columns
+  EXPECT_EQ(c[5], hdr.size() - 1);
+  // The env the runner builds for these episodes (one seed: one env, one env per episode).
+  TaskConfig rc = suite_task_config(s, cfg);
+  ASSERT_TRUE(rc.randomize.enabled);
+  DockingEnv env(rc, 8, ro.seed, 1);
+  for (int k = 0; k < 8; ++k) env.set_fixed_init(k, s.episodes[k].init);
+  env.reset(ro.seed);
+  const double mp = env.model().p.mp;
+  std::set<std::string> distinct[6];
+  for (int k = 0; k < 8; ++k) {
+    const auto& rw = rows[k + 1];
+    ASSERT_EQ(rw.size(), hdr.size());
+    double v[6];
+    for (int j = 0; j < 6; ++j) {
+      ASSERT_FALSE(rw[c[j]].empty()) << names[j];
+      v[j] = std::stod(rw[c[j]]);
+      distinct[j].insert(rw[c[j]]);
+    }
+    const ModelFactors& f = env.model_factors(k);
+    const double want[6] = {f.payload_mass * mp, f.payload_dx, f.payload_dy, f.damping, f.thrust_left, f.thrust_right};
+    for (int j = 0; j < 6; ++j) EXPECT_NEAR(v[j], want[j], 1e-8 * std::max(1.0, std::abs(want[j]))) << k << " " << names[j];
+    const EpisodeMetrics& m = r.episodes[k];
+    EXPECT_TRUE(m.model_drawn);
+    EXPECT_EQ(m.payload_mass_kg, f.payload_mass * mp);
+    EXPECT_EQ(m.damping_factor, f.damping);
+    EXPECT_EQ(m.thrust_right_factor, f.thrust_right);
+    EXPECT_LE(std::abs(v[0] / mp - 1.0), 0.3 + 1e-9) << k;
+    EXPECT_LE(std::abs(v[1]), cfg.randomize.payload_x_m + 1e-9) << k;
+    EXPECT_LE(std::abs(v[2]), cfg.randomize.payload_y_m + 1e-9) << k;
+    EXPECT_LE(std::abs(v[3] - 1.0), cfg.randomize.damping_frac + 1e-9) << k;
+    EXPECT_LE(std::abs(v[4] - 1.0), 0.05 + 1e-9) << k;
+    EXPECT_LE(std::abs(v[5] - 1.0), 0.05 + 1e-9) << k;
+    EXPECT_NE(v[4], v[5]) << k;  // each propeller its own draw
+  }
+  for (int j = 0; j < 6; ++j) EXPECT_EQ(distinct[j].size(), 8u) << names[j];  // every episode its own Otter
+  fs::remove_all(dir);
+}
 
 // faults: the grid under sensor faults. The trajectories' faults column and episodes.csv's counts
 // are the env's records (every faulty observation is a row: rows 0..T are observations 0..T),

@@ -56,7 +56,8 @@ std::string episodes_csv(const Suite& suite, const std::vector<EpisodeMetrics>& 
       "episode,group,start,x0,y0,psi0_deg,u0,current_speed,current_dir_deg,seed,outcome,steps,seconds,return,"
       "final_e_d,final_x,final_y,final_u,final_abs_e_psi_deg,time_to_dock,mean_abs_dn_dt,saturated_fraction,max_abs_u,"
       "collisions,collision_t,collision_speed,collision_x,collision_y,"
-      "pos_dropouts,pos_dropout_steps,pos_outliers,psi_freezes,psi_frozen_steps,dvl_dropouts,dvl_dropout_steps\n";
+      "pos_dropouts,pos_dropout_steps,pos_outliers,psi_freezes,psi_frozen_steps,dvl_dropouts,dvl_dropout_steps,"
+      "payload_mass_kg,payload_dx_m,payload_dy_m,damping_factor,thrust_left_factor,thrust_right_factor\n";
   for (std::size_t i = 0; i < m.size(); ++i) {
     const Scenario& s = suite.episodes[i];
     const EpisodeMetrics& e = m[i];
@@ -71,7 +72,10 @@ std::string episodes_csv(const Suite& suite, const std::vector<EpisodeMetrics>& 
          num(e.collision_x, "%.6g") + "," + num(e.collision_y, "%.6g") + "," + std::to_string(e.fault_events[0]) + "," +
          std::to_string(e.fault_steps[0]) + "," + std::to_string(e.fault_events[1]) + "," +
          std::to_string(e.fault_events[2]) + "," + std::to_string(e.fault_steps[2]) + "," +
-         std::to_string(e.fault_events[3]) + "," + std::to_string(e.fault_steps[3]) + "\n";
+         std::to_string(e.fault_events[3]) + "," + std::to_string(e.fault_steps[3]) + "," +
+         // The drawn model (randomize.enabled; empty when off).
+         num(e.payload_mass_kg) + "," + num(e.payload_dx_m) + "," + num(e.payload_dy_m) + "," +
+         num(e.damping_factor) + "," + num(e.thrust_left_factor) + "," + num(e.thrust_right_factor) + "\n";
   }
   return o;
 }

@@ -60,11 +60,16 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
 
   std::vector<Trajectory> traj(n);
   std::vector<std::uint8_t> active(n, 1);
+  // The model each episode drew (randomize.enabled): the env's factors at the episode's start,
+  // before its autoreset draws the next episode's.
+  std::vector<ModelFactors> drawn(n);
+  const double mp = env.model().p.mp;
   for (int k = 0; k < n; ++k) {
     const double n0 = env.state().n_cmd[0][k], n1 = env.state().n_cmd[1][k];
     traj[k].reserve(512);
     traj[k].push_back(make_row(tc, env.true_state(k), 0.0, n0, n1, 0.0, 0.0));
     traj[k].back().faults = env.fault_flags(k);
+    drawn[k] = env.model_factors(k);
   }
   std::vector<float> obs_buf(static_cast<std::size_t>(n) * d), act_buf(2 * static_cast<std::size_t>(n));
   std::vector<float> actions(2 * static_cast<std::size_t>(n), 0.f);
@@ -120,6 +125,16 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
         em.collision_speed = cr.speed;
         em.collision_x = cr.x;
         em.collision_y = cr.y;
+      }
+      if (cfg.randomize.enabled) {
+        const ModelFactors& f = drawn[k];
+        em.model_drawn = true;
+        em.payload_mass_kg = f.payload_mass * mp;
+        em.payload_dx_m = f.payload_dx;
+        em.payload_dy_m = f.payload_dy;
+        em.damping_factor = f.damping;
+        em.thrust_left_factor = f.thrust_left;
+        em.thrust_right_factor = f.thrust_right;
       }
       res.episodes[ep] = em;
       if (opt.on_episode) opt.on_episode(ep, traj[k], em);

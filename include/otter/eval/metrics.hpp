@@ -47,6 +47,17 @@ struct EpisodeMetrics {
   // observations they were active in (DockingEnv::final_fault_record()); 0 without faults.
   int fault_events[4] = {0, 0, 0, 0};
   int fault_steps[4] = {0, 0, 0, 0};
+  // [randomize].enabled (docs/docking-task.md §12): the Otter the episode drew, read from the env
+  // at its start (DockingEnv::model_factors()): payload mass [kg], the payload's offset from its
+  // nominal position in x and y [m], and the factors on the damping and on each propeller's thrust
+  // coefficients [-] (1 = nominal). NaN when randomisation is off (model_drawn false).
+  bool model_drawn = false;
+  double payload_mass_kg = std::numeric_limits<double>::quiet_NaN();
+  double payload_dx_m = std::numeric_limits<double>::quiet_NaN();
+  double payload_dy_m = std::numeric_limits<double>::quiet_NaN();
+  double damping_factor = std::numeric_limits<double>::quiet_NaN();
+  double thrust_left_factor = std::numeric_limits<double>::quiet_NaN();
+  double thrust_right_factor = std::numeric_limits<double>::quiet_NaN();
   std::uint64_t seed = 0;                  // env seed the episode ran with
 };
 
