@@ -575,9 +575,13 @@ TEST(EvalRun, ScriptedBaselineDocksThesis71AndWritesTheFiles) {
     const auto tr = read_csv(dir / "trajectories" / trajectory_filename(k));
     ASSERT_EQ(tr.size(), r.trajectories[k].size() + 1);
     EXPECT_EQ(tr[0][0], "step");
-    EXPECT_EQ(tr[0].size(), 15u);
-    EXPECT_EQ(tr[0].back(), "faults");
-    EXPECT_EQ(tr.back().back(), "0");  // no sensor faults in this suite
+    EXPECT_EQ(tr[0].size(), 17u);
+    EXPECT_EQ(tr[0][14], "faults");
+    EXPECT_EQ(tr.back()[14], "0");  // no sensor faults in this suite
+    EXPECT_EQ(tr[0][15], "current_speed");
+    EXPECT_EQ(tr[0][16], "current_dir_deg");
+    EXPECT_EQ(tr.back()[15], "0");  // case 1: no current, its direction the centre (180 deg)
+    EXPECT_NEAR(std::stod(tr.back()[16]), 180.0, 1e-4);
     EXPECT_NEAR(std::stod(tr.back()[2]), r.trajectories[k].back().x, 1e-5);
     EXPECT_NEAR(std::stod(tr[1][4]), suite.episodes[k].init.psi0 * 180 / kPi, 1e-4);  // psi_deg at row 0
   }
@@ -765,6 +769,99 @@ TEST(EvalRun, RandomizedModelWritesEachEpisodesDrawnModel) {
   fs::remove_all(dir);
 }
 
+// The trajectories hold the true current of every step: constant with the constant current; with
+// the Gauss-Markov current it varies, and is what the env's current_speed()/current_dir() report
+// for the step into the row (checked by replaying the runner's env with the recorded actions).
+TEST(EvalRun, TrajectoriesRecordTheCurrentOfEveryStep) {
+  TaskConfig cfg;  // case 3
+  SuiteOptions o;
+  o.current_speed = 0.4;
+  o.current_dir_deg = 120;
+  Suite con = make_suite("thesis-7.2", o, cfg);
+  con.episodes.resize(3);
+  ScriptedPolicy pol(cfg);
+  const RunResult rc = run_suite(cfg, con, pol, RunOptions{});
+  for (const Trajectory& t : rc.trajectories)
+    for (const TrajRow& row : t) {
+      ASSERT_EQ(row.current_speed, 0.4f);
+      ASSERT_EQ(row.current_dir, static_cast<float>(con.episodes[0].init.beta_c));
+    }
+
+  Suite var = make_suite("varying-current", SuiteOptions{}, cfg);
+  std::vector<Scenario> keep;  // six episodes in currents of 0.2 m/s and more
+  for (const Scenario& e : var.episodes)
+    if (e.init.V_c >= 0.2 && keep.size() < 6) keep.push_back(e);
+  var.episodes = keep;
+  const RunResult rv = run_suite(cfg, var, pol, RunOptions{});
+  TaskConfig vc = suite_task_config(var, cfg);
+  ASSERT_EQ(vc.current.model, CurrentModel::gauss_markov);
+  vc.dock.collision = CollisionMode::report;  // as the runner does
+  const int n = static_cast<int>(var.episodes.size());
+  DockingEnv env(vc, n, 1, 1);
+  for (int k = 0; k < n; ++k) env.set_fixed_init(k, var.episodes[k].init);
+  env.reset(1);
+  std::vector<float> act(2 * n, 0.f);
+  std::vector<std::uint8_t> active(n, 1);
+  for (int k = 0; k < n; ++k) {
+    const TrajRow& r0 = rv.trajectories[k][0];
+    EXPECT_EQ(r0.current_speed, env.current_speed(k)) << k;
+    EXPECT_EQ(r0.current_speed, static_cast<float>(var.episodes[k].init.V_c)) << k;  // starts at the draw
+  }
+  for (int step = 1, left = n; left > 0; ++step) {
+    for (int k = 0; k < n; ++k) {
+      act[2 * k] = act[2 * k + 1] = 0.f;
+      if (!active[k]) continue;
+      const TrajRow& row = rv.trajectories[k][step];
+      ASSERT_EQ(row.current_speed, env.current_speed(k)) << k << " step " << step;
+      ASSERT_EQ(row.current_dir, env.current_dir(k)) << k << " step " << step;
+      act[2 * k] = static_cast<float>(row.a_left);
+      act[2 * k + 1] = static_cast<float>(row.a_right);
+    }
+    env.step(act.data(), act.size());
+    for (int k = 0; k < n; ++k)
+      if (active[k] && env.outcome()[k] != 0) {
+        EXPECT_EQ(step + 1, static_cast<int>(rv.trajectories[k].size())) << k;  // ended where the run did
+        active[k] = 0;
+        --left;
+      }
+  }
+  for (int k = 0; k < n; ++k) {
+    const Trajectory& t = rv.trajectories[k];
+    double lo = 1e9, hi = -1e9, dlo = 1e9, dhi = -1e9;
+    for (const TrajRow& row : t) {
+      lo = std::min(lo, row.current_speed);
+      hi = std::max(hi, row.current_speed);
+      dlo = std::min(dlo, row.current_dir);
+      dhi = std::max(dhi, row.current_dir);
+    }
+    EXPECT_GT(hi - lo, 0.005) << k;                // m/s: it varies within the episode
+    EXPECT_GT(dhi - dlo, 0.5 * kPi / 180) << k;    // rad
+  }
+  // ... and the CSV writes them (m/s, degrees).
+  const fs::path dir = temp_dir("current");
+  RunInfo info;
+  info.config_toml = to_toml(vc);
+  write_outputs(dir.string(), info, var, rv);
+  for (int k = 0; k < n; ++k) {
+    const auto tr = read_csv(dir / "trajectories" / trajectory_filename(k));
+    const std::size_t cs = column(tr[0], "current_speed"), cd = column(tr[0], "current_dir_deg");
+    ASSERT_EQ(tr.size(), rv.trajectories[k].size() + 1);
+    for (std::size_t j = 0; j < rv.trajectories[k].size(); ++j) {
+      EXPECT_NEAR(std::stod(tr[j + 1][cs]), rv.trajectories[k][j].current_speed, 1e-6);
+      EXPECT_NEAR(std::stod(tr[j + 1][cd]), rv.trajectories[k][j].current_dir * 180 / kPi, 1e-4);
+    }
+  }
+  // The plot script draws the varying current.
+  if (access("/usr/bin/python3", X_OK) == 0 &&
+      std::system("/usr/bin/python3 -s -c 'import matplotlib, numpy' >/dev/null 2>&1") == 0) {
+    ASSERT_TRUE(make_plots(dir.string(), "", true));
+    const fs::path p = dir / "plots" / "current_timeseries.png";
+    ASSERT_TRUE(fs::exists(p));
+    EXPECT_GT(fs::file_size(p), 20000u);
+  }
+  fs::remove_all(dir);
+}
+
 // faults: the grid under sensor faults. The trajectories' faults column and episodes.csv's counts
 // are the env's records (every faulty observation is a row: rows 0..T are observations 0..T),
 // summary.json totals them, the same for any thread count, and the plot script draws them.
@@ -946,5 +1043,6 @@ TEST(EvalPlots, PlotScriptMakesThePngs) {
     png.read(sig, 8);
     EXPECT_EQ(std::string(sig + 1, 3), "PNG");
   }
+  EXPECT_FALSE(fs::exists(dir / "plots" / "current_timeseries.png"));  // a constant current: no current figure
   fs::remove_all(dir);
 }

@@ -8,7 +8,10 @@ and writes PNGs into DIR/plots/:
 
 * ned_<group>.png         NED paths (north up, east to the right) with the dock, the operating-area
                           boundary, the acceptance region (e_d <= 1 m, x >= 0) and the current
-* timeseries_<group>.png  surge speed, heading error and both propeller commands against time
+* timeseries_<group>.png  surge speed, heading error and both propeller commands against time;
+                          when the current varies within an episode (current.model =
+                          "gauss-markov"), also the true current's speed and direction (the
+                          trajectories' current_speed, current_dir_deg)
 * thrusters_<group>.png   both propeller commands of one episode (the middle start)
 * ned_grid.png            small multiples of the paths, one panel per current (current grid)
 * success_heatmap.png     success rate over current speed x direction (current grid)
@@ -17,6 +20,9 @@ and writes PNGs into DIR/plots/:
                           distance e_d and heading error of a few episodes against time, with the
                           faults of each step (the trajectories' faults column) as shaded spans
                           (GNSS dropout, frozen heading, DVL dropout) and ticks (position outliers)
+* current_timeseries.png  when the current varies within an episode (the varying-current suite):
+                          the true current speed and direction of a few episodes against time,
+                          with the episode's initial current dotted
 
 Collisions with the dock's body (episodes.csv's collision_x, collision_y: the first of each episode)
 are red stars on every path plot.
@@ -332,10 +338,26 @@ def break_wraps(a, jump=180.0):
     return a, np.array([], dtype=int)
 
 
+def current_series(t):
+    """(speed [m/s], direction [deg]) of a trajectory's rows (the true current of the step into
+    each row), or None for a trajectory written without these columns."""
+    if t is None or len(t) == 0 or "current_speed" not in (t.dtype.names or ()):
+        return None
+    return np.array(t["current_speed"], dtype=float), np.array(t["current_dir_deg"], dtype=float)
+
+
+def current_varies(t):
+    c = current_series(t)
+    return c is not None and (np.ptp(c[0]) > 0 or np.ptp(c[1]) > 0)
+
+
 def fig_timeseries(run, group, eps_all, path):
     w = run.world
     eps = subset_for_timeseries(eps_all)
-    fig, axs = plt.subplots(4, 1, figsize=(8.0, 9.0), sharex=True)
+    # Two more panels for the true current when it varies within an episode of the group.
+    varying = any(current_varies(run.traj(e)) for e in eps)
+    rows = 6 if varying else 4
+    fig, axs = plt.subplots(rows, 1, figsize=(8.0, 9.0 if rows == 4 else 12.0), sharex=True)
     colours, per_ep = episode_colours(eps) if len(eps_all) <= MAX_PER_EPISODE_COLOURS else \
         ([OUTCOME_COLOURS.get(e["outcome"], "grey") for e in eps], False)
     many = not per_ep
@@ -352,6 +374,10 @@ def fig_timeseries(run, group, eps_all, path):
         # Row 0 holds the initial propeller state, not a command.
         axs[2].plot(t["t"][1:], t["n_left"][1:], color=c, lw=lw * 0.8, alpha=alpha)
         axs[3].plot(t["t"][1:], t["n_right"][1:], color=c, lw=lw * 0.8, alpha=alpha)
+        cur = current_series(t) if varying else None
+        if cur is not None:
+            axs[4].plot(t["t"], cur[0], color=c, lw=lw * 0.8, alpha=alpha)
+            axs[5].plot(t["t"], cur[1], color=c, lw=lw * 0.8, alpha=alpha)
     for u_ref, lab in ((w["u_d_far"], "$u_d$ far"), (w["u_d_near"], "$u_d$ near")):
         axs[0].axhline(u_ref, color="black", ls="--", lw=0.9, alpha=0.7)
         axs[0].annotate(lab, (1.0, u_ref), xycoords=("axes fraction", "data"), xytext=(3, 0),
@@ -368,8 +394,12 @@ def fig_timeseries(run, group, eps_all, path):
         ax.axhline(0, color="black", lw=0.5, alpha=0.5)
         ax.set_ylabel(f"$n_{{{side}}}$ [rad/s]")
         ax.set_ylim(n_min * 1.12, n_max * 1.12)
-    axs[3].set_xlabel("time [s]")
-    axs[3].set_xlim(0, max(tmax, 1e-3))
+    if varying:
+        axs[4].set_ylabel("current $V_c$ [m/s]")
+        axs[4].set_ylim(bottom=0)
+        axs[5].set_ylabel("current towards $\\beta_c$ [deg]")
+    axs[-1].set_xlabel("time [s]")
+    axs[-1].set_xlim(0, max(tmax, 1e-3))
     title = title_for(run, group, eps_all)
     if len(eps) < len(eps_all):
         title += f" ({len(eps)} of {len(eps_all)} episodes shown)"
@@ -597,6 +627,52 @@ def fig_faults(run, path):
     return True
 
 
+MAX_CURRENT_EPISODES = 6
+
+
+def fig_current(run, path):
+    """The true current of up to MAX_CURRENT_EPISODES episodes whose current varies (failures first)."""
+    varying = []
+    for e in run.episodes:
+        t = run.traj(e)
+        if current_varies(t):
+            varying.append((e, t))
+    if not varying:
+        return False
+    fail = [x for x in varying if x[0]["outcome"] != "docked"]
+    ok = [x for x in varying if x[0]["outcome"] == "docked"]
+    chosen = (fail[:MAX_CURRENT_EPISODES // 2] + ok)[:MAX_CURRENT_EPISODES]
+    chosen.sort(key=lambda x: int(x[0]["episode"]))
+    fig, axs = plt.subplots(len(chosen), 1, figsize=(8.0, 1.9 * len(chosen) + 0.8), sharex=True, squeeze=False)
+    axs = axs[:, 0]
+    for ax, (e, t) in zip(axs, chosen):
+        times = np.array(t["t"], dtype=float)
+        speed, direction = current_series(t)
+        ax.plot(times, speed, color="black", lw=1.1)
+        ax.axhline(to_float(e["current_speed"]), color="black", ls=":", lw=0.9, alpha=0.7)
+        ax.set_ylabel("$V_c$ [m/s]")
+        ax2 = ax.twinx()
+        ax2.plot(times, direction, color="#1f77b4", lw=0.9, alpha=0.9)
+        ax2.axhline(to_float(e["current_dir_deg"]), color="#1f77b4", ls=":", lw=0.9, alpha=0.7)
+        ax2.set_ylabel("$\\beta_c$ [deg]", color="#1f77b4")
+        ax.set_title(f"{episode_label(e)} (group {e['group']}): {OUTCOME_LABELS.get(e['outcome'], e['outcome'])}",
+                     fontsize=9)
+    axs[-1].set_xlabel("time [s]")
+    handles = [Line2D([0], [0], color="black", label="speed $V_c$ (true)"),
+               Line2D([0], [0], color="#1f77b4", label="direction $\\beta_c$ (true, towards)"),
+               Line2D([0], [0], color="grey", ls=":", label="the episode's initial current")]
+    axs[-1].set_xlim(0, max(float(t["t"][-1]) for _, t in chosen))
+    h = fig.get_figheight()
+    fig.suptitle(f"{run.summary.get('suite', '')}: the current during {len(chosen)} of {len(varying)} episodes "
+                 f"with a varying current", fontsize=10, y=1 - 0.08 / h, va="top")
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / h))
+    fig.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, 1 - 0.32 / h), ncol=3,
+               fontsize=8, framealpha=0.9)
+    fig.savefig(path)
+    plt.close(fig)
+    return True
+
+
 def safe(name):
     return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
 
@@ -629,6 +705,9 @@ def main(argv):
     if have_traj:
         p = os.path.join(out, "faults_timeseries.png")
         if fig_faults(run, p):
+            made.append(p)
+        p = os.path.join(out, "current_timeseries.png")
+        if fig_current(run, p):
             made.append(p)
     if len(run.episodes) > MAX_PER_EPISODE_COLOURS and len(run.groups) == 1:
         p = os.path.join(out, "starts.png")

@@ -81,14 +81,16 @@ std::string episodes_csv(const Suite& suite, const std::vector<EpisodeMetrics>& 
 }
 
 std::string trajectory_csv(const Trajectory& traj) {
-  // faults: the sensor faults active in the row's observation (bits of DockingEnv::fault_flags()).
-  std::string o = "step,t,x,y,psi_deg,u,v,r_deg_s,e_d,e_psi_deg,n_left,n_right,a_left,a_right,faults\n";
+  // faults: the sensor faults active in the row's observation (bits of DockingEnv::fault_flags());
+  // current_speed [m/s], current_dir_deg [deg, towards]: the true current of the step into the row.
+  std::string o =
+      "step,t,x,y,psi_deg,u,v,r_deg_s,e_d,e_psi_deg,n_left,n_right,a_left,a_right,faults,current_speed,current_dir_deg\n";
   char b[512];
   for (std::size_t k = 0; k < traj.size(); ++k) {
     const TrajRow& r = traj[k];
-    std::snprintf(b, sizeof b, "%zu,%.10g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%u\n", k, r.t, r.x,
-                  r.y, psi_deg_0_360(r.psi), r.u, r.v, deg(r.r), r.e_d, deg(r.e_psi), r.n_left, r.n_right, r.a_left,
-                  r.a_right, r.faults);
+    std::snprintf(b, sizeof b, "%zu,%.10g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%.7g,%u,%.7g,%.7g\n", k,
+                  r.t, r.x, r.y, psi_deg_0_360(r.psi), r.u, r.v, deg(r.r), r.e_d, deg(r.e_psi), r.n_left, r.n_right,
+                  r.a_left, r.a_right, r.faults, r.current_speed, deg(r.current_dir));
     o += b;
   }
   return o;

@@ -69,8 +69,12 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
     traj[k].reserve(512);
     traj[k].push_back(make_row(tc, env.true_state(k), 0.0, n0, n1, 0.0, 0.0));
     traj[k].back().faults = env.fault_flags(k);
+    traj[k].back().current_speed = env.current_speed(k);
+    traj[k].back().current_dir = env.current_dir(k);
     drawn[k] = env.model_factors(k);
   }
+  // The current acting during the coming step (the env draws the next one after the step's physics).
+  std::vector<std::array<float, 2>> cur(n);
   std::vector<float> obs_buf(static_cast<std::size_t>(n) * d), act_buf(2 * static_cast<std::size_t>(n));
   std::vector<float> actions(2 * static_cast<std::size_t>(n), 0.f);
   std::vector<std::uint64_t> keys(n);
@@ -87,6 +91,7 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
       std::memcpy(&obs_buf[static_cast<std::size_t>(j) * d], env.obs() + static_cast<std::size_t>(k) * d,
                   sizeof(float) * d);
       keys[j] = rng::Stream::make(seed, static_cast<std::uint64_t>(k), static_cast<std::uint64_t>(step), rng::kPolicy).key;
+      cur[k] = {env.current_speed(k), env.current_dir(k)};
     }
     policy.act(obs_buf.data(), m, act_buf.data(), keys.data());
     std::fill(actions.begin(), actions.end(), 0.f);
@@ -106,6 +111,8 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
       const std::array<float, 2> nc = ended ? env.final_command(k) : std::array<float, 2>{now.n_cmd[0][k], now.n_cmd[1][k]};
       traj[k].push_back(make_row(tc, s, step * h, nc[0], nc[1], actions[2 * k], actions[2 * k + 1]));
       traj[k].back().faults = ended ? env.final_fault_flags(k) : env.fault_flags(k);
+      traj[k].back().current_speed = cur[k][0];
+      traj[k].back().current_dir = cur[k][1];
       if (oc[k] == 0) continue;
       active[k] = 0;
       --remaining;

@@ -22,6 +22,11 @@ struct TrajRow {
   // Sensor faults active in the observation of this row ([faults]; DockingEnv::fault_flags(), bit k
   // FaultKind k: 1 position dropout, 2 outlier, 4 frozen heading, 8 DVL dropout), 0 without.
   unsigned faults = 0;
+  // The true current that acted during the step into this row (DockingEnv::current_speed() and
+  // current_dir() before step k; row 0: the episode's initial current, which acts during step 1):
+  // speed [m/s] and the direction it flows towards [rad]. Constant over an episode unless
+  // current.model = "gauss-markov".
+  double current_speed = 0, current_dir = 0;
 };
 using Trajectory = std::vector<TrajRow>;
 
