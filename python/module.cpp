@@ -12,6 +12,7 @@
 
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -71,15 +72,25 @@ void step(DockingEnv& env, const py::array& actions) {
   env.step(p, static_cast<std::size_t>(n * A));
 }
 
-// The episodes that ended in the last step, as arrays (env order).
+// The episodes that ended in the last step, as arrays (env order), with their records of
+// collisions with the dock's body (DockingEnv::final_collisions(); dock.collision = "off" records
+// none): collisions (how many began), collision_step (control step of the first, -1 without),
+// collision_speed [m/s] (speed over ground), collision_x, collision_y [m] (true position) of the
+// first, NaN without one; and of sensor faults (final_fault_record(), all 0 without [faults]):
+// fault_events, fault_steps, (k, 4) int32, columns in the order of FAULT_KINDS.
 py::dict finished(const DockingEnv& env) {
   const auto& fin = env.finished();
   const py::ssize_t k = static_cast<py::ssize_t>(fin.size());
-  py::array_t<std::int32_t> idx(k), len(k);
+  constexpr double nan = std::numeric_limits<double>::quiet_NaN();
+  py::array_t<std::int32_t> idx(k), len(k), ncoll(k), cstep(k);
   py::array_t<std::int64_t> ep(k);
-  py::array_t<double> ret(k);
+  py::array_t<double> ret(k), cspeed(k), cx(k), cy(k);
   py::array_t<bool> ok(k);
   py::array_t<std::uint8_t> out(k);
+  py::array_t<std::int32_t> fev({k, static_cast<py::ssize_t>(otter::kNumFaultKinds)}),
+      fst({k, static_cast<py::ssize_t>(otter::kNumFaultKinds)});
+  auto fe = fev.mutable_unchecked<2>();
+  auto fs = fst.mutable_unchecked<2>();
   for (py::ssize_t i = 0; i < k; ++i) {
     const auto& e = fin[static_cast<std::size_t>(i)];
     idx.mutable_at(i) = e.env;
@@ -88,6 +99,17 @@ py::dict finished(const DockingEnv& env) {
     ret.mutable_at(i) = e.ret;
     ok.mutable_at(i) = e.success;
     out.mutable_at(i) = e.outcome;
+    const otter::CollisionRecord& c = env.final_collisions(e.env);
+    ncoll.mutable_at(i) = c.count;
+    cstep.mutable_at(i) = c.count > 0 ? c.step : -1;
+    cspeed.mutable_at(i) = c.count > 0 ? c.speed : nan;
+    cx.mutable_at(i) = c.count > 0 ? c.x : nan;
+    cy.mutable_at(i) = c.count > 0 ? c.y : nan;
+    const otter::FaultRecord& f = env.final_fault_record(e.env);
+    for (int j = 0; j < otter::kNumFaultKinds; ++j) {
+      fe(i, j) = f.events[j];
+      fs(i, j) = f.steps[j];
+    }
   }
   py::dict d;
   d["env"] = idx;
@@ -96,6 +118,13 @@ py::dict finished(const DockingEnv& env) {
   d["length"] = len;
   d["success"] = ok;
   d["outcome"] = out;
+  d["collisions"] = ncoll;
+  d["collision_step"] = cstep;
+  d["collision_speed"] = cspeed;
+  d["collision_x"] = cx;
+  d["collision_y"] = cy;
+  d["fault_events"] = fev;
+  d["fault_steps"] = fst;
   return d;
 }
 
@@ -168,6 +197,7 @@ std::string run_evaluation(otter::rl::EvalSetup& setup, const std::string& suite
   const otter::eval::Suite suite = otter::eval::make_suite(suite_name, so, task);
   otter::eval::check_suite(suite, task);
   setup.info.config_toml = otter::to_toml(otter::eval::suite_task_config(suite, task));
+  setup.info.faults = otter::eval::suite_task_config(suite, task).faults.enabled;  // as otter_eval
   otter::eval::RunOptions ro;
   ro.seed = seed;
   ro.threads = threads;
@@ -270,6 +300,7 @@ PYBIND11_MODULE(_core, m) {
         return view(e.reward_term(term), e.num_envs(), 0, self);
       })
       .def("finished", &finished)
+      .def("num_finished", [](const DockingEnv& e) { return e.finished().size(); })
       .def("final_states", &final_states)
       .def("counters", &counters);
 
@@ -277,7 +308,10 @@ PYBIND11_MODULE(_core, m) {
   for (int k = 0; k < otter::kNumRewardTerms; ++k) terms.emplace_back(otter::reward_term_name(k));
   for (int k = 0; k <= static_cast<int>(otter::kLastOutcome); ++k)
     outcomes.emplace_back(otter::to_string(static_cast<otter::Outcome>(k)));
+  std::vector<std::string> fault_kinds;
+  for (int k = 0; k < otter::kNumFaultKinds; ++k) fault_kinds.emplace_back(otter::fault_kind_name(k));
   m.attr("REWARD_TERMS") = terms;
+  m.attr("FAULT_KINDS") = fault_kinds;
   m.attr("OUTCOMES") = outcomes;
   m.def("random_actions", [](std::uint64_t seed, int num_envs, std::uint64_t step) {
         py::array_t<float> a({static_cast<py::ssize_t>(num_envs), static_cast<py::ssize_t>(2)});

@@ -33,10 +33,11 @@ import numpy as np
 from . import _core
 
 __all__ = ["DockingVecEnv", "SB3VecEnv", "evaluate", "Box", "AutoresetMode", "REWARD_TERMS", "OUTCOMES",
-           "ConfigError", "CheckpointError", "EvalError", "default_config_dir"]
+           "FAULT_KINDS", "ConfigError", "CheckpointError", "EvalError", "default_config_dir"]
 
 REWARD_TERMS = tuple(_core.REWARD_TERMS)  # "r_ed", "r_ed_dot", ..., "terminal"
 OUTCOMES = tuple(_core.OUTCOMES)          # "running", "docked", "out_of_bounds", "step_limit", "diverged", "collision"
+FAULT_KINDS = tuple(_core.FAULT_KINDS)    # "pos_dropout", "pos_outlier", "psi_frozen", "dvl_dropout"
 ConfigError = _core.ConfigError           # subclasses of ValueError
 CheckpointError = _core.CheckpointError
 EvalError = _core.EvalError
@@ -178,9 +179,8 @@ class DockingVecEnv:
             actions = np.asarray(actions, dtype=np.float32)
         self._env.step(actions)
         info = {}
-        fin = self._env.finished()
-        if len(fin["env"]):
-            info = self._final_info(fin)
+        if self._env.num_finished():  # the records' arrays only when an episode ended
+            info = self._final_info(self._env.finished())
         return (self._out(self._obs), self._out(self._reward), self._out(self._terminated),
                 self._out(self._truncated), info)
 
@@ -223,7 +223,13 @@ class DockingVecEnv:
 
     def finished(self):
         """The episodes that ended in the last step: dict of arrays env, episode, return, length,
-        success, outcome."""
+        success, outcome; their collisions with the dock's body (docs/docking-task.md §8, recorded
+        with dock.collision = "report" or "fail", none with "off"): collisions (how many began),
+        collision_step (control step of the first, -1 without), collision_speed (speed over ground
+        [m/s]), collision_x, collision_y (true position [m]) of the first, NaN without one; and
+        their sensor faults (§4a, 0 without [faults]): fault_events and fault_steps, (k, 4) int32
+        (onsets or outliers, and the observations a fault was active in), columns in the order of
+        FAULT_KINDS."""
         return self._env.finished()
 
     def counters(self):
@@ -323,9 +329,13 @@ def evaluate(policy, suite="random", config=None, overrides=None, seed=1, episod
     config is given), "scripted" (the line-of-sight baseline; give its config), or a Python
     callable fn(obs) -> actions: obs an (n, obs_dim) float32 array of raw observations of the
     episodes still running, actions anything of shape (n, 2) in [-1, 1] (give its config; `name`
-    labels it in the summary). suite: thesis-7.1, thesis-case2, thesis-7.2, current-grid or
-    random. episodes: the random suite's size (default 1000). Same runner and numbers as
-    `otter_eval --policy P --suite S --seed N`.
+    labels it in the summary). suite: thesis-7.1, thesis-case2, thesis-7.2, current-grid,
+    varying-current, randomized-model, faults or random. episodes: the random suite's size
+    (default 1000). Same runner and numbers as `otter_eval --policy P --suite S --seed N`: the
+    dict is all of summary.json (docs/evaluation.md), e.g. "outcomes", "collisions" (episodes
+    with a collision with the dock's body, events, speed_at_contact, max_speed_at_contact; recorded
+    in every evaluation) and "faults" (enabled, and per kind of FAULT_KINDS its events and
+    episodes).
     """
     if callable(policy):
         if stochastic:

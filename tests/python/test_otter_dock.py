@@ -171,6 +171,93 @@ def test_same_step_autoreset_infos():
     assert seen > 0
 
 
+# ---- collision and fault records -------------------------------------------------------------------
+def _run_full_ahead(overrides, n=64, seed=2, steps=1500):
+    """Full ahead from the case-1 starts (heading roughly for the dock) until every env has ended
+    an episode; finished()'s arrays of each env's first episode, in env order."""
+    env = otter_dock.DockingVecEnv(config="case1", num_envs=n, seed=seed, threads=1, overrides=overrides)
+    env.reset()
+    ahead = np.ones((n, 2), np.float32)
+    records, done = [], np.zeros(n, bool)
+    for _ in range(steps):
+        env.step(ahead)
+        fin = env.finished()
+        if len(fin["env"]):
+            records.append(fin)
+            done[fin["env"]] = True
+        if done.all():
+            break
+    assert done.all()
+    rec = {k: np.concatenate([r[k] for r in records]) for k in records[0]}
+    first = np.flatnonzero(rec["episode"] == 0)
+    first = first[np.argsort(rec["env"][first])]
+    rec = {k: v[first] for k, v in rec.items()}
+    np.testing.assert_array_equal(rec["env"], np.arange(n))
+    return rec
+
+
+def test_finished_reports_collisions_with_the_dock():
+    rec = _run_full_ahead({"dock.collision": "report"})
+    hit = rec["collisions"] > 0
+    assert 5 <= hit.sum() < len(hit)  # the starts heading at the dock hit it, the others miss
+    # At full ahead the hull meets the body fast, near the face (the centre about 1 m in front of
+    # it, up to the body's width beside the centreline), some steps into the episode.
+    assert (rec["collision_speed"][hit] > 1.0).all()
+    assert (rec["collision_step"][hit] >= 1).all() and (rec["collision_step"][hit] <= rec["length"][hit]).all()
+    assert (np.abs(rec["collision_x"][hit] - 1.0) < 1.2).all()
+    assert (np.abs(rec["collision_y"][hit]) < 1.6 + 1.1).all()
+    assert (rec["collision_step"][~hit] == -1).all() and np.isnan(rec["collision_speed"][~hit]).all()
+    assert np.isnan(rec["collision_x"][~hit]).all() and np.isnan(rec["collision_y"][~hit]).all()
+    # "report" changes no outcome: through the dock and out of the area.
+    names = [otter_dock.OUTCOMES[o] for o in rec["outcome"][hit]]
+    assert "collision" not in names
+    # "fail": the first collision ends the episode, in the step recorded.
+    fail = _run_full_ahead({"dock.collision": "fail"})
+    fhit = fail["collisions"] > 0
+    np.testing.assert_array_equal(fhit, hit)  # the same envs: "report" ran the same until the collision
+    np.testing.assert_array_equal(fail["collision_step"], rec["collision_step"])
+    np.testing.assert_array_equal(fail["collision_speed"][hit], rec["collision_speed"][hit])
+    assert all(otter_dock.OUTCOMES[o] == "collision" for o in fail["outcome"][fhit])
+    np.testing.assert_array_equal(fail["length"][fhit], fail["collision_step"][fhit])
+    assert fail["collisions"][fhit].max() == 1
+    # "off" (every case file's default) records nothing.
+    off = _run_full_ahead({})
+    assert (off["collisions"] == 0).all() and (off["collision_step"] == -1).all()
+    assert off["fault_events"].shape == (len(off["env"]), 4) and (off["fault_events"] == 0).all()
+
+
+def test_finished_reports_sensor_faults():
+    assert otter_dock.FAULT_KINDS == ("pos_dropout", "pos_outlier", "psi_frozen", "dvl_dropout")
+    rec = _run_full_ahead({"faults.enabled": True, "faults.pos_dropout_rate": 2.0, "faults.pos_outlier_prob": 0.05,
+                           "faults.psi_freeze_rate": 2.0, "faults.dvl_dropout_rate": 2.0}, steps=3000)
+    ev, st = rec["fault_events"], rec["fault_steps"]
+    assert ev.shape == st.shape == (len(rec["env"]), 4) and ev.dtype == np.int32
+    assert (ev.sum(axis=0) > 0).all()                  # every kind happened
+    assert (st >= ev).all()                            # an event is active in at least one observation
+    assert (st <= rec["length"][:, None] + 1).all()    # observations 0..length
+
+
+def test_evaluate_returns_the_collision_and_fault_sections():
+    def full_ahead(obs):
+        return np.ones((obs.shape[0], 2), np.float32)
+
+    s = otter_dock.evaluate(full_ahead, "thesis-7.1", config="case1")
+    c = s["collisions"]  # recorded in every evaluation, also with dock.collision = "off"
+    assert set(c) == {"episodes", "events", "speed_at_contact", "max_speed_at_contact"}
+    assert 1 <= c["episodes"] <= 5 and c["events"] >= c["episodes"]  # at least (9, 0, 180°) goes straight in
+    assert c["speed_at_contact"]["n"] == c["episodes"] and c["speed_at_contact"]["median"] > 1.0
+    assert c["max_speed_at_contact"] >= c["speed_at_contact"]["median"]
+    assert s["outcomes"]["collision"] == 0
+    assert s["faults"]["enabled"] is False
+    assert all(s["faults"][k] == {"events": 0, "episodes": 0} for k in otter_dock.FAULT_KINDS)
+    f = otter_dock.evaluate(full_ahead, "thesis-7.1", config="case1", overrides={"dock.collision": "fail"})
+    assert f["outcomes"]["collision"] == c["episodes"] and f["collisions"]["episodes"] == c["episodes"]
+    # The faults section of a run with faults, as otter_eval writes it.
+    g = otter_dock.evaluate("scripted", "thesis-7.2", overrides={"faults.enabled": True, "faults.pos_dropout_rate": 1.0})
+    assert g["faults"]["enabled"] is True
+    assert g["faults"]["pos_dropout"]["events"] > 0 and 0 < g["faults"]["pos_dropout"]["episodes"] <= 46
+
+
 # ---- Stable-Baselines3 adapter ---------------------------------------------------------------------
 def test_sb3_adapter_contract():
     n = 128
