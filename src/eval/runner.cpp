@@ -60,12 +60,21 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
 
   std::vector<Trajectory> traj(n);
   std::vector<std::uint8_t> active(n, 1);
+  // The model each episode drew (randomize.enabled): the env's factors at the episode's start,
+  // before its autoreset draws the next episode's.
+  std::vector<ModelFactors> drawn(n);
+  const double mp = env.model().p.mp;
   for (int k = 0; k < n; ++k) {
     const double n0 = env.state().n_cmd[0][k], n1 = env.state().n_cmd[1][k];
     traj[k].reserve(512);
     traj[k].push_back(make_row(tc, env.true_state(k), 0.0, n0, n1, 0.0, 0.0));
     traj[k].back().faults = env.fault_flags(k);
+    traj[k].back().current_speed = env.current_speed(k);
+    traj[k].back().current_dir = env.current_dir(k);
+    drawn[k] = env.model_factors(k);
   }
+  // The current acting during the coming step (the env draws the next one after the step's physics).
+  std::vector<std::array<float, 2>> cur(n);
   std::vector<float> obs_buf(static_cast<std::size_t>(n) * d), act_buf(2 * static_cast<std::size_t>(n));
   std::vector<float> actions(2 * static_cast<std::size_t>(n), 0.f);
   std::vector<std::uint64_t> keys(n);
@@ -82,6 +91,7 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
       std::memcpy(&obs_buf[static_cast<std::size_t>(j) * d], env.obs() + static_cast<std::size_t>(k) * d,
                   sizeof(float) * d);
       keys[j] = rng::Stream::make(seed, static_cast<std::uint64_t>(k), static_cast<std::uint64_t>(step), rng::kPolicy).key;
+      cur[k] = {env.current_speed(k), env.current_dir(k)};
     }
     policy.act(obs_buf.data(), m, act_buf.data(), keys.data());
     std::fill(actions.begin(), actions.end(), 0.f);
@@ -101,6 +111,8 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
       const std::array<float, 2> nc = ended ? env.final_command(k) : std::array<float, 2>{now.n_cmd[0][k], now.n_cmd[1][k]};
       traj[k].push_back(make_row(tc, s, step * h, nc[0], nc[1], actions[2 * k], actions[2 * k + 1]));
       traj[k].back().faults = ended ? env.final_fault_flags(k) : env.fault_flags(k);
+      traj[k].back().current_speed = cur[k][0];
+      traj[k].back().current_dir = cur[k][1];
       if (oc[k] == 0) continue;
       active[k] = 0;
       --remaining;
@@ -120,6 +132,16 @@ void run_group(const TaskConfig& cfg, const Suite& suite, const std::vector<int>
         em.collision_speed = cr.speed;
         em.collision_x = cr.x;
         em.collision_y = cr.y;
+      }
+      if (cfg.randomize.enabled) {
+        const ModelFactors& f = drawn[k];
+        em.model_drawn = true;
+        em.payload_mass_kg = f.payload_mass * mp;
+        em.payload_dx_m = f.payload_dx;
+        em.payload_dy_m = f.payload_dy;
+        em.damping_factor = f.damping;
+        em.thrust_left_factor = f.thrust_left;
+        em.thrust_right_factor = f.thrust_right;
       }
       res.episodes[ep] = em;
       if (opt.on_episode) opt.on_episode(ep, traj[k], em);

@@ -22,6 +22,11 @@ struct TrajRow {
   // Sensor faults active in the observation of this row ([faults]; DockingEnv::fault_flags(), bit k
   // FaultKind k: 1 position dropout, 2 outlier, 4 frozen heading, 8 DVL dropout), 0 without.
   unsigned faults = 0;
+  // The true current that acted during the step into this row (DockingEnv::current_speed() and
+  // current_dir() before step k; row 0: the episode's initial current, which acts during step 1):
+  // speed [m/s] and the direction it flows towards [rad]. Constant over an episode unless
+  // current.model = "gauss-markov".
+  double current_speed = 0, current_dir = 0;
 };
 using Trajectory = std::vector<TrajRow>;
 
@@ -47,6 +52,17 @@ struct EpisodeMetrics {
   // observations they were active in (DockingEnv::final_fault_record()); 0 without faults.
   int fault_events[4] = {0, 0, 0, 0};
   int fault_steps[4] = {0, 0, 0, 0};
+  // [randomize].enabled (docs/docking-task.md §12): the Otter the episode drew, read from the env
+  // at its start (DockingEnv::model_factors()): payload mass [kg], the payload's offset from its
+  // nominal position in x and y [m], and the factors on the damping and on each propeller's thrust
+  // coefficients [-] (1 = nominal). NaN when randomisation is off (model_drawn false).
+  bool model_drawn = false;
+  double payload_mass_kg = std::numeric_limits<double>::quiet_NaN();
+  double payload_dx_m = std::numeric_limits<double>::quiet_NaN();
+  double payload_dy_m = std::numeric_limits<double>::quiet_NaN();
+  double damping_factor = std::numeric_limits<double>::quiet_NaN();
+  double thrust_left_factor = std::numeric_limits<double>::quiet_NaN();
+  double thrust_right_factor = std::numeric_limits<double>::quiet_NaN();
   std::uint64_t seed = 0;                  // env seed the episode ran with
 };
 
