@@ -314,10 +314,14 @@ if(OTTER_BUILD_TESTS)
     set_tests_properties(python.otter_dock PROPERTIES TIMEOUT 900
                          ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;OTTER_BUILD_DIR=${CMAKE_BINARY_DIR}")
   endif()
-  # The results tools (tools/seed_table.py: the per-seed records and the shipping choice), pytest.
+  # The results tools (tools/seed_table.py: the per-seed records and the shipping choice) and a
+  # smoke run of scripts/reproduce.sh (SMOKE_STEPS: the recipe with a tiny budget), pytest.
   if(EXISTS /usr/bin/python3)
-    add_test(NAME tools.seed_table COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider
+    add_test(NAME tools.results COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider
              ${CMAKE_CURRENT_SOURCE_DIR}/tests/tools)
+    if(OTTER_WITH_TORCH)
+      set_tests_properties(tools.results PROPERTIES TIMEOUT 900 ENVIRONMENT "OTTER_BUILD_DIR=${CMAKE_BINARY_DIR}")
+    endif()
   endif()
 endif()
 

@@ -18,10 +18,11 @@
 # most validation episodes (ties: the lower seed; kept if it is the shipped one); SHIP=S: seed S.
 # Environment: OUT (default runs/reproduce), BUILD_DIR (default build), THREADS (learner
 # workers, default 2: the recipe's; another count trains other bits), RECORD (default
-# results/seeds; empty: do not record).
+# results/seeds; empty: do not record), SMOKE_STEPS (a smoke run of the whole script, as CI does:
+# the recipe with this step budget instead of its own; nothing is recorded or shipped).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; }
 [[ $# -ge 1 ]] || { usage >&2; exit 2; }
 [[ "$1" == "-h" || "$1" == "--help" ]] && { usage; exit 0; }
 policy="$1"
@@ -32,6 +33,12 @@ build="${BUILD_DIR:-build}"
 out="${OUT:-runs/reproduce}"
 threads="${THREADS:-2}"
 record="${RECORD-results/seeds}"
+smoke="${SMOKE_STEPS:-}"
+if [[ -n "$smoke" ]]; then
+  [[ "$smoke" =~ ^[1-9][0-9]*$ ]] || { echo "reproduce.sh: SMOKE_STEPS must be a positive integer, not '$smoke'" >&2; exit 2; }
+  [[ -z "${SHIP:-}" ]] || { echo "reproduce.sh: a smoke run (SMOKE_STEPS) ships nothing; unset SHIP" >&2; exit 2; }
+  record=""
+fi
 
 # The recipes: task file, learner settings and budget. One line each; the README quotes them.
 case "$policy" in
@@ -41,6 +48,10 @@ case "$policy" in
   case3_unknown) recipe=(--config configs/case3_unknown.toml --total-steps 200000000 --set ppo.ent_coef=0.005); suites=(thesis-7.2 current-grid random) ;;
   *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown)" >&2; exit 2 ;;
 esac
+if [[ -n "$smoke" ]]; then  # the recipe's own budget replaced
+  for i in "${!recipe[@]}"; do [[ "${recipe[$i]}" == --total-steps ]] && recipe[$((i + 1))]="$smoke"; done
+  echo "== smoke run: $policy with ${recipe[*]} (not a policy; nothing recorded or shipped)"
+fi
 for s in "${seeds[@]}"; do
   [[ "$s" =~ ^[0-9]+$ ]] || { echo "reproduce.sh: seed '$s' is not a non-negative integer" >&2; exit 2; }
 done
@@ -90,6 +101,7 @@ for s in "${seeds[@]}"; do
   # episodes drawn with seed 2 (no suite's), until one reaches it.
   if [[ ! -f "$dir/time_to_95.txt" ]]; then
     reached="not reached"
+    shopt -s nullglob  # a short run may have no permanent checkpoint
     for c in "$dir"/checkpoints/iter_*.pt; do
       it=$((10#$(basename "$c" .pt | sed 's/iter_//')))
       ev="$dir/curve/iter_$it"

@@ -1,0 +1,65 @@
+"""scripts/reproduce.sh end to end with SMOKE_STEPS (the recipe with a tiny budget, as CI runs it):
+training, every evaluation, the time to 95 % and the table rows, nothing recorded or shipped.
+Needs the built otter_train and otter_eval (OTTER_BUILD_DIR, set by ctest); skipped without them."""
+import hashlib
+import json
+import os
+import subprocess
+
+import pytest
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.abspath(os.path.join(HERE, "..", ".."))
+SCRIPT = os.path.join(ROOT, "scripts", "reproduce.sh")
+BUILD = os.environ.get("OTTER_BUILD_DIR", "")
+
+needs_build = pytest.mark.skipif(
+    not (BUILD and os.access(os.path.join(BUILD, "otter_train"), os.X_OK)
+         and os.access(os.path.join(BUILD, "otter_eval"), os.X_OK)),
+    reason="needs OTTER_BUILD_DIR with otter_train and otter_eval")
+
+
+def reproduce(tmp_path, *args, **env):
+    e = dict(os.environ, BUILD_DIR=BUILD, OUT=str(tmp_path / "out"), THREADS="1", **env)
+    return subprocess.run(["bash", SCRIPT, *args], capture_output=True, text=True, env=e, timeout=600)
+
+
+def digest(path):
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+@needs_build
+def test_smoke_run_trains_evaluates_and_records_nothing(tmp_path):
+    shipped = os.path.join(ROOT, "models", "case3_dvl.pt")
+    before = digest(shipped)
+    seeds_dir = os.path.join(ROOT, "results", "seeds", "case3_dvl")
+    seeds_before = sorted(os.listdir(seeds_dir))
+    p = reproduce(tmp_path, "case3_dvl", "9", SMOKE_STEPS="300000")
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "smoke run" in p.stdout
+    run = tmp_path / "out" / "case3_dvl" / "seed_9"
+    # The recipe with the smoke budget: its task file and learner settings, seed 9.
+    cfg = (run / "config.toml").read_text()
+    assert "total_steps = 300000" in cfg
+    assert "ent_coef = 0.005" in cfg
+    assert "seed = 9" in cfg
+    assert "reached train.total_steps" in (run / "train.log").read_text()
+    for suite in ("thesis-7.2", "current-grid", "random", "random-fresh", "validation"):
+        s = json.loads((run / "eval" / suite / "summary.json").read_text())
+        assert s["episodes"] == {"thesis-7.2": 46, "current-grid": 270, "random": 1000,
+                                 "random-fresh": 1000, "validation": 10000}[suite], suite
+    # Two iterations leave no permanent checkpoint to judge the time to 95 % by.
+    assert (run / "time_to_95.txt").read_text().strip() == "not reached"
+    assert "| case3_dvl | current-grid | 1 |" in p.stdout  # the table rows, from the run itself
+    assert digest(shipped) == before
+    assert sorted(os.listdir(seeds_dir)) == seeds_before
+
+
+@needs_build
+def test_smoke_run_refuses_bad_budgets_and_shipping(tmp_path):
+    p = reproduce(tmp_path, "case1", "1", SMOKE_STEPS="lots")
+    assert p.returncode == 2 and "SMOKE_STEPS must be a positive integer" in p.stderr
+    p = reproduce(tmp_path, "case1", "1", SMOKE_STEPS="1000", SHIP="best")
+    assert p.returncode == 2 and "ships nothing" in p.stderr
+    assert not (tmp_path / "out").exists()
