@@ -235,8 +235,9 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   AlignedVector<float> a_cur_[2], a_prev_[2];   // sanitised normalised actions
   AlignedVector<std::uint64_t> noise_key_;      // sensor-noise stream key of the current episode
   AlignedVector<float> Vc_, beta_;              // the current acting now (observed with noise)
-  // dock.collision != "off": whether the last step was in collision (per env, padded), the running
-  // and the last ended episode's records (per env). Sized 0 when off.
+  // Whether the last step was in collision (per env, padded), the running and the last ended
+  // episode's records (per env). Always sized, so that collisions() and final_collisions() may be
+  // read in any mode; with dock.collision = "off" they stay empty records.
   CollisionMode collision_ = CollisionMode::off;
   AlignedVector<std::uint8_t> in_collision_;
   std::vector<CollisionRecord> coll_, final_coll_;
