@@ -580,6 +580,16 @@ def fault_spans(times, on):
     return spans
 
 
+def failures_first(items, limit):
+    """Up to `limit` of the (episode, ...) tuples: at most limit // 2 failures, then docked ones,
+    in episode order."""
+    fail = [x for x in items if x[0]["outcome"] != "docked"]
+    ok = [x for x in items if x[0]["outcome"] == "docked"]
+    chosen = (fail[:limit // 2] + ok)[:limit]
+    chosen.sort(key=lambda x: int(x[0]["episode"]))
+    return chosen
+
+
 def fig_faults(run, path):
     """The sensor faults on the time series of up to MAX_FAULT_EPISODES episodes (failures first)."""
     with_faults = []
@@ -590,10 +600,7 @@ def fig_faults(run, path):
             with_faults.append((e, t, f))
     if not with_faults:
         return False
-    fail = [x for x in with_faults if x[0]["outcome"] != "docked"]
-    ok = [x for x in with_faults if x[0]["outcome"] == "docked"]
-    chosen = (fail[:MAX_FAULT_EPISODES // 2] + ok)[:MAX_FAULT_EPISODES]
-    chosen.sort(key=lambda x: int(x[0]["episode"]))
+    chosen = failures_first(with_faults, MAX_FAULT_EPISODES)
     fig, axs = plt.subplots(len(chosen), 1, figsize=(8.0, 1.9 * len(chosen) + 0.8), sharex=True, squeeze=False)
     axs = axs[:, 0]
     for ax, (e, t, f) in zip(axs, chosen):
@@ -639,10 +646,7 @@ def fig_current(run, path):
             varying.append((e, t))
     if not varying:
         return False
-    fail = [x for x in varying if x[0]["outcome"] != "docked"]
-    ok = [x for x in varying if x[0]["outcome"] == "docked"]
-    chosen = (fail[:MAX_CURRENT_EPISODES // 2] + ok)[:MAX_CURRENT_EPISODES]
-    chosen.sort(key=lambda x: int(x[0]["episode"]))
+    chosen = failures_first(varying, MAX_CURRENT_EPISODES)
     fig, axs = plt.subplots(len(chosen), 1, figsize=(8.0, 1.9 * len(chosen) + 0.8), sharex=True, squeeze=False)
     axs = axs[:, 0]
     for ax, (e, t) in zip(axs, chosen):
