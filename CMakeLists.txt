@@ -43,6 +43,9 @@ if(OTTER_SANITIZE)
   list(APPEND OTTER_SANITIZE_FLAGS -fno-omit-frame-pointer)
   add_compile_options(${OTTER_SANITIZE_FLAGS})
   add_link_options(${OTTER_SANITIZE_FLAGS})
+  # For the few tests whose subject is the Release build itself (its recorded float bits, the
+  # libraries an exported example links): they say what they check instead in this build.
+  add_compile_definitions(OTTER_SANITIZED_BUILD=1)
   message(STATUS "otter-dock: sanitizers ${OTTER_SANITIZE} (${OTTER_SANITIZE_FLAGS})")
 endif()
 

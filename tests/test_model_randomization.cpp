@@ -201,6 +201,13 @@ TEST(ModelRandomization, ZeroStrengthsAreBitwiseTheSharedModel) {
 // The default step with randomize off, bit for bit as before model uncertainty existed: the hash
 // was recorded with the tree at f20b8e8 (before this feature), the same env and actions.
 TEST(ModelRandomization, OffIsBitwiseTheStepBeforeTheFeature) {
+#ifdef OTTER_SANITIZED_BUILD
+  // The hashes are of the Release build's float code (-O3, -ffp-contract=fast): -O1 with the
+  // sanitizers generates other code (which multiply-adds become FMAs, what is vectorised), so its
+  // bits differ from the first step, feature or not. The other bitwise tests compare two runs of
+  // one build and hold here too.
+  GTEST_SKIP() << "recorded with the Release build's floating-point code; not this build's (-O1, sanitizers)";
+#endif
   for (PropellerModel prop : {PropellerModel::instant, PropellerModel::lag}) {
     TaskConfig c;
     c.sim.propeller = prop;

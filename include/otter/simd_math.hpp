@@ -170,7 +170,10 @@ inline float sqrt(float x) {
   const std::int32_t ix = detail::as_int(x);
   const bool tiny = ix < 0x0d800000;  // below 2^-100 (or <= 0): keep the initial guess in range
   const float xs = tiny ? x * 1.26765060e30f : x;  // * 2^100
-  float y = detail::as_float(0x5f3759df - (detail::as_int(xs) >> 1));
+  // In unsigned arithmetic: for x < 0 the signed form overflowed (UB; the result is blended to NaN
+  // below either way). For x >= 0 the bits are the same.
+  float y = detail::as_float(
+      static_cast<std::int32_t>(0x5f3759dfu - (static_cast<std::uint32_t>(detail::as_int(xs)) >> 1)));
   const float hx = 0.5f * xs;
   y = y * (1.5f - hx * y * y);
   y = y * (1.5f - hx * y * y);

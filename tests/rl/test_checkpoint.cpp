@@ -252,7 +252,15 @@ TEST(Checkpoint, SigkillDuringWritesAlwaysLeavesALoadableCheckpoint) {
     char c;
     ASSERT_EQ(::read(ready[0], &c, 1), 1);  // at least one complete write of this round
     ::close(ready[0]);
-    ::usleep(std::uniform_int_distribution<int>(0, 20000)(rng));
+    if (round % 2 == 0) {
+      ::usleep(std::uniform_int_distribution<int>(0, 20000)(rng));
+    } else {
+      // Odd rounds kill the moment this child's temporary file appears (a write in progress), so
+      // that the kills hit writes however the build's speed spreads a write's phases (under ASan
+      // most of the time goes into serialising, before the file exists).
+      const fs::path tmp = dir / (".latest.pt.tmp." + std::to_string(pid));
+      for (int k = 0; k < 200000 && !fs::exists(tmp); ++k) ::usleep(10);
+    }
     ::kill(pid, SIGKILL);
     int status = 0;
     ::waitpid(pid, &status, 0);

@@ -269,8 +269,12 @@ TEST(OtterExportCli, ExampleLinksNothingButTheCppRuntime) {
     if (at == std::string::npos) continue;
     const std::string lib = line.substr(at + 17, line.find(']', at) - at - 17);
     ++needed;
-    const bool runtime = lib.rfind("libstdc++", 0) == 0 || lib.rfind("libm.", 0) == 0 || lib.rfind("libgcc_s", 0) == 0 ||
-                         lib.rfind("libc.", 0) == 0 || lib.rfind("ld-linux", 0) == 0;
+    bool runtime = lib.rfind("libstdc++", 0) == 0 || lib.rfind("libm.", 0) == 0 || lib.rfind("libgcc_s", 0) == 0 ||
+                   lib.rfind("libc.", 0) == 0 || lib.rfind("ld-linux", 0) == 0;
+#ifdef OTTER_SANITIZED_BUILD
+    // The sanitizer build links its runtimes into every executable, the example too.
+    runtime = runtime || lib.rfind("libasan", 0) == 0 || lib.rfind("libubsan", 0) == 0;
+#endif
     EXPECT_TRUE(runtime) << exe << " needs " << lib;
   }
   EXPECT_GT(needed, 0) << r.output;
