@@ -207,7 +207,7 @@ int main(int argc, char** argv) {
   RunConfig cfg;
   try {
     if (!o.configs.empty()) cfg = load_run_config_files(o.configs);
-    for (const auto& s : o.sets) apply_override(cfg, s);
+    apply_overrides(cfg, o.sets);
     cfg.train.envs = o.envs;
     if (o.threads >= 0) cfg.train.threads = o.threads;
     validate(cfg);

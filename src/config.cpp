@@ -151,6 +151,7 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(dock, u_max, any);
   OTTER_F(dock, e_psi_max_deg, nonneg);
   OTTER_F(dock, collision, any);
+  OTTER_F(dock, berth_docks, any);
   OTTER_F(dock, body_half_width, positive);
   OTTER_F(dock, body_depth, positive);
 
@@ -644,6 +645,10 @@ struct Checker {
     OTTER_R(current.speed_min, le, current.speed_max);
     OTTER_R(current.dir_min_deg, le, current.dir_max_deg);
     OTTER_R(dock.u_min, le, dock.u_max);
+    // Only the "fail" mode ends episodes at a contact ("report" must leave every outcome as "off").
+    if (c.dock.berth_docks && c.dock.collision != CollisionMode::fail)
+      fail("dock.berth_docks", "true needs dock.collision = \"fail\" (got \"" + std::string(to_string(c.dock.collision)) + "\")",
+           "dock.collision");
     // r_epsi's target heading stays inside the heading condition of a berthing.
     if (c.reward.epsi_to_current) OTTER_R(reward.epsi_target_max_deg, le, dock.e_psi_max_deg);
     // The varying current starts at its draw, which must lie within its saturation.
@@ -803,7 +808,10 @@ TaskConfig parse_task_config(const std::string& toml_text, const std::string& so
 
 TaskConfig load_task_config(const std::string& path) { return parse_task_config(read_file(path), path); }
 
-void apply_override(RunConfig& cfg, const std::string& assignment) {
+namespace {
+// Sets one `table.key=value` override into cfg, recording where each key came from in locs; throws
+// at a malformed assignment, an unknown key or a bad value (no relation between keys checked).
+void set_override(RunConfig& cfg, Locations& locs, const std::string& assignment) {
   const std::string src = "override '" + assignment + "'";
   const auto eq = assignment.find('=');
   if (eq == std::string::npos) throw ConfigError(src + ": expected table.key=value");
@@ -819,11 +827,19 @@ void apply_override(RunConfig& cfg, const std::string& assignment) {
   }
   if (doc.size() != 1 || !doc.contains("v")) throw ConfigError(src + ": expected a single value");
 
-  RunConfig next = cfg;  // the override applies all or nothing
-  Locations locs;
   Reader reader{src, false, &locs};
-  if (!reader.set(next, true, key, *doc.get("v"))) throw ConfigError(src + ": unknown key '" + key + "'");
+  if (!reader.set(cfg, true, key, *doc.get("v"))) throw ConfigError(src + ": unknown key '" + key + "'");
   reader.throw_errors();
+}
+}  // namespace
+
+void apply_override(RunConfig& cfg, const std::string& assignment) { apply_overrides(cfg, {assignment}); }
+
+void apply_overrides(RunConfig& cfg, const std::vector<std::string>& assignments) {
+  RunConfig next = cfg;  // the overrides apply all or nothing
+  Locations locs;
+  for (const std::string& a : assignments) set_override(next, locs, a);
+  // Relations between keys are checked once all are set, so that their order does not matter.
   Checker{&locs, /*cross_learner=*/false}.run(next);
   cfg = std::move(next);
 }

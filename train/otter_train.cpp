@@ -464,7 +464,7 @@ int main(int argc, char** argv) {
       if (!o.configs.empty()) cfg = load_run_config_files(o.configs);
       if (!o.algo.empty()) cfg.train.algo = o.algo;  // before the overrides, which may set its keys
       if (!o.init_from.empty()) cfg.train.init_from = o.init_from;
-      for (const auto& s : o.sets) apply_override(cfg, s);
+      apply_overrides(cfg, o.sets);
       if (o.envs > 0) cfg.train.envs = o.envs;
       if (o.seed >= 0) cfg.train.seed = static_cast<std::uint64_t>(o.seed);
       run_dir = o.run_dir.empty() ? fs::path("runs") / timestamp() : fs::path(o.run_dir);

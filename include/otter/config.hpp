@@ -195,6 +195,10 @@ struct DockConfig {
   double u_min = 0.0, u_max = 0.2;  // [m/s]
   double e_psi_max_deg = 45.0;   // [deg]
   CollisionMode collision = CollisionMode::off;
+  // true (with collision = "fail" only): a berthing contact, the hull touching the body within the
+  // conditions a contact can meet (task::berthing()), ends the episode as docked at once, as a
+  // solid dock stops the vessel there; false: the episode goes on until the conditions of §8 hold.
+  bool berth_docks = false;
   double body_half_width = 1.6;  // [m]
   double body_depth = 2.0;       // [m]
 };
@@ -375,6 +379,10 @@ TaskConfig load_task_config(const std::string& path);
 // Apply one override "table.key=value" (value in TOML syntax, e.g. reward.C_ed=2.5,
 // sim.propeller="lag", ppo.actor_hidden=[400,300]). Validates like a file.
 void apply_override(RunConfig& cfg, const std::string& assignment);
+// Apply several, all or nothing, each key's value checked as it is set and the relations between
+// keys (ranges, dock.berth_docks with dock.collision, ...) once all are set, so that their order
+// does not matter (otter_train's and otter_eval's --set).
+void apply_overrides(RunConfig& cfg, const std::vector<std::string>& assignments);
 
 // The fully resolved config as TOML, every key present. parse_run_config(to_toml(c)) == c.
 std::string to_toml(const RunConfig& cfg);

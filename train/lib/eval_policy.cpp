@@ -234,7 +234,7 @@ void CheckpointPolicy::act(const float* obs, int n, float* actions, const std::u
 RunConfig resolve_config(RunConfig base, const std::vector<std::string>& configs,
                          const std::vector<std::string>& sets) {
   if (!configs.empty()) base = load_run_config_files(configs);
-  for (const std::string& s : sets) apply_override(base, s);
+  apply_overrides(base, sets);
   validate(base);
   return base;
 }
