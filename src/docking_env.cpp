@@ -273,7 +273,8 @@ struct DockingEnv::Scratch {
   alignas(64) std::int32_t bad[kBlock];
   alignas(64) std::int32_t out[kBlock];
   alignas(64) std::int32_t flag[kBlock];
-  alignas(64) std::int32_t coll[kBlock];  // 1: in collision with the dock's body (collide_block)
+  alignas(64) std::int32_t coll[kBlock];   // 1: in collision with the dock's body (collide_block)
+  alignas(64) std::int32_t berth[kBlock];  // 1: a berthing contact (collide_block)
   alignas(64) float epsi_tgt[kBlock];     // r_epsi's target heading error (task::heading_target())
   alignas(64) double ret0[kBlock];  // returns before this step
   std::int64_t nonfinite = 0, clipped = 0, diverged = 0;
@@ -716,14 +717,17 @@ void DockingEnv::collide_block(int b, Scratch& s) {
     const float* __restrict pu = state_.nu[0].data() + base;
     const float* __restrict pv = state_.nu[1].data() + base;
     std::int32_t* __restrict pc = s.coll;
+    std::int32_t* __restrict pb = s.berth;
 #pragma omp simd
     for (int l = 0; l < kBlock; ++l) {
       const float x = px[l], y = py[l], psi = ppsi[l];
       float sp, cp;
       simd::sincos(psi, sp, cp);
       const task::ErrorsF e = task::errors_f(t, x, y, psi);
-      const std::int32_t c = task::collision_f(t, x, y, sp, cp, pu[l], pv[l], e.x_t, e.y_t, e.e_psi);
-      pc[l] = l < valid ? c : 0;  // padded lanes (a vessel at rest at the origin) never collide
+      const std::int32_t k = task::contact_f(t, x, y, sp, cp, pu[l], pv[l], e.x_t, e.y_t, e.e_psi);
+      // padded lanes (a vessel at rest at the origin) never touch
+      pc[l] = (l < valid) & (k == task::kContactCollision) ? 1 : 0;
+      pb[l] = (l < valid) & (k == task::kContactBerthing) ? 1 : 0;
     }
   }
   // The records: a collision begins where the previous step was not in collision.
@@ -802,6 +806,8 @@ std::int32_t DockingEnv::task_block(int b, Scratch& s) {
     const std::int32_t* __restrict pbad = s.bad;
     const float* __restrict ptgt = s.epsi_tgt;
     [[maybe_unused]] const std::int32_t* __restrict pcoll = s.coll;
+    [[maybe_unused]] const std::int32_t* __restrict pberth = s.berth;
+    [[maybe_unused]] const std::int32_t berth_docks = tc_.berth_docks ? 1 : 0;
     const float* __restrict ac0 = a_cur_[0].data() + base;
     const float* __restrict ac1 = a_cur_[1].data() + base;
     float* __restrict ap0 = a_prev_[0].data() + base;
@@ -838,7 +844,10 @@ std::int32_t DockingEnv::task_block(int b, Scratch& s) {
       std::int32_t out = n >= max_steps ? kOutLimit : kOutRunning;
       out = inb ? out : kOutOob;
       out = dock ? kOutDocked : out;
-      if constexpr (Fail) out = pcoll[l] ? kOutCollision : out;  // a crash is no docking
+      if constexpr (Fail) {
+        out = (pberth[l] & berth_docks) ? kOutDocked : out;  // dock.berth_docks: stopped at the face
+        out = pcoll[l] ? kOutCollision : out;                // a crash is no docking
+      }
       out = div ? kOutDiverged : out;
       const std::int32_t near = div ? 0 : task::near_boundary(t, e_d, x_t, e_psi, x, y, psi);
       const float terminal = out == kOutRunning ? 0.f : (out == kOutDocked ? t.dock_bonus : t.fail_penalty);
@@ -917,8 +926,9 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
       const double x = state_.eta[0][i], y = state_.eta[1][i], psi = state_.eta[5][i], u = state_.nu[0][i];
       const task::Errors e = task::errors(tc_, x, y, psi);
       std::int32_t o = kOutRunning;
-      if (collision_ == CollisionMode::fail && s.coll[l]) o = kOutCollision;
-      else if (task::docked(tc_, e, u)) o = kOutDocked;
+      const bool fail = collision_ == CollisionMode::fail;
+      if (fail && s.coll[l]) o = kOutCollision;
+      else if ((fail && tc_.berth_docks && s.berth[l]) || task::docked(tc_, e, u)) o = kOutDocked;
       else if (task::out_of_bounds(tc_, x, y)) o = kOutOob;
       else if (steps_[i] >= tc_.max_steps) o = kOutLimit;
       const float terminal = o == kOutRunning ? 0.f : (o == kOutDocked ? tf_.dock_bonus : tf_.fail_penalty);

@@ -556,7 +556,10 @@ TEST(RoundTrip, EveryKeyIsComparedAndRoundTripsExactly) {
       ASSERT_FALSE(value.empty()) << key;
       if (key == "train.init_from" && algo != "ppo") return;  // PPO only (Validation.WarmStartIsForPpoOnly)
       RunConfig c = def;
+      if (key == "dock.berth_docks") c.task.dock.collision = CollisionMode::fail;  // only valid with "fail"
+      RunConfig base = c;
       ASSERT_NO_THROW(apply_override(c, key + "=" + value)) << key << "=" << value;
+      EXPECT_NE(c, base) << key;
       EXPECT_NE(c, def) << key;
       EXPECT_FALSE(c == def) << key;
       const RunConfig back = parse_run_config(to_toml(c));

@@ -113,32 +113,41 @@ TEST(DockCollision, FloatLanesAgreeWithTheReference) {
   task::TaskConstants t = constants(cfg);
   const task::TaskConstantsF f = task::TaskConstantsF::from(t);
   const rng::Stream r = rng::Stream::make(5, 0, 0, rng::kUser);
-  int touching = 0, colliding = 0;
-  for (int k = 0; k < 20000; ++k) {
-    const float x = static_cast<float>(r.uniform(6 * k, -3.5, 2.5));
-    const float y = static_cast<float>(r.uniform(6 * k + 1, -3.5, 3.5));
-    const float psi = static_cast<float>(r.uniform(6 * k + 2, -4.0, 8.0));
-    const float u = static_cast<float>(r.uniform(6 * k + 3, -0.3, 0.6));
-    const float v = static_cast<float>(r.uniform(6 * k + 4, -0.2, 0.2));
+  int touching = 0, colliding = 0, berthing = 0;
+  for (int k = 0; k < 30000; ++k) {
+    // The first 20 000 anywhere around the body; the rest near the face, slow and roughly aligned,
+    // where berthing contacts are.
+    const bool face = k >= 20000;
+    const float x = static_cast<float>(face ? r.uniform(6 * k, 0.5, 1.3) : r.uniform(6 * k, -3.5, 2.5));
+    const float y = static_cast<float>(face ? r.uniform(6 * k + 1, -1.3, 1.3) : r.uniform(6 * k + 1, -3.5, 3.5));
+    const float psi = static_cast<float>(face ? r.uniform(6 * k + 2, kPi - 1.0, kPi + 1.0) : r.uniform(6 * k + 2, -4.0, 8.0));
+    const float u = static_cast<float>(face ? r.uniform(6 * k + 3, -0.05, 0.25) : r.uniform(6 * k + 3, -0.3, 0.6));
+    const float v = static_cast<float>(face ? r.uniform(6 * k + 4, -0.15, 0.15) : r.uniform(6 * k + 4, -0.2, 0.2));
     float sp, cp;
     simd::sincos(psi, sp, cp);
     const task::ErrorsF e = task::errors_f(f, x, y, psi);
     const bool lane = task::collision_f(f, x, y, sp, cp, u, v, e.x_t, e.y_t, e.e_psi) != 0;
     const bool ref = task::collision(t, task::errors(t, x, y, psi), psi, u, v);
+    const bool lane_berth = task::contact_f(f, x, y, sp, cp, u, v, e.x_t, e.y_t, e.e_psi) == task::kContactBerthing;
+    const bool ref_berth = task::berthing(t, task::errors(t, x, y, psi), psi, u, v);
     touching += task::hull_touches_dock(t, x, y, psi);
     colliding += ref;
-    if (lane != ref) {
+    berthing += ref_berth;
+    ASSERT_FALSE(ref && ref_berth);  // a contact is one or the other
+    if (lane != ref || lane_berth != ref_berth) {
       // Only a float rounding from an edge of the body or of a berthing condition.
       bool near = false;
       for (double dx : {-1e-5, 1e-5})
         for (double dy : {-1e-5, 1e-5})
-          near |= task::collision(t, task::errors(t, x + dx, y + dy, psi), psi, u, v) != ref;
+          near |= task::collision(t, task::errors(t, x + dx, y + dy, psi), psi, u, v) != ref ||
+                  task::berthing(t, task::errors(t, x + dx, y + dy, psi), psi, u, v) != ref_berth;
       near |= std::abs(std::sqrt(double(u) * u + double(v) * v) - 0.2) < 1e-6;
       EXPECT_TRUE(near) << "x " << x << " y " << y << " psi " << psi << " u " << u << " v " << v;
     }
   }
   EXPECT_GT(touching, 2000);  // the sample covers both sides of every edge
   EXPECT_GT(colliding, 1000);
+  EXPECT_GT(berthing, 1000);
 }
 
 TEST(DockCollision, DrivenIntoTheDockAtSpeedIsACollision) {
@@ -182,6 +191,48 @@ TEST(DockCollision, SlowAlignedApproachDocksWithoutCollision) {
   DockingEnv env = one_env(with_collision(CollisionMode::fail), 1.0, 0.0, kPi + kPi / 3, 0.15);
   const Ending e = run_until_end(env, 0.f, 0.f, 400);
   EXPECT_EQ(e.outcome, Outcome::collision);
+}
+
+TEST(DockCollision, BerthDocksEndsAGentleContactAsDocked) {
+  // 17 deg off the dock's heading, 0.6 m off the centreline, coasting in at 0.15 m/s: the hull
+  // touches the face gently with its centre about 1.2 m from the dock (e_d > e_d_max).
+  TaskConfig berth = with_collision(CollisionMode::fail);
+  berth.dock.berth_docks = true;
+  const double x0 = 1.5, y0 = 0.6, psi0 = kPi + 0.3, u0 = 0.15;
+  DockingEnv env = one_env(berth, x0, y0, psi0, u0);
+  const Ending e = run_until_end(env, 0.f, 0.f, 400);
+  ASSERT_EQ(e.outcome, Outcome::docked);
+  EXPECT_EQ(e.terminal, static_cast<float>(berth.reward.dock_bonus));
+  EXPECT_EQ(e.record.count, 0);
+  ASSERT_EQ(env.finished().size(), 1u);
+  EXPECT_TRUE(env.finished()[0].success);
+  const task::TaskConstants t = constants(berth);
+  const VesselState& s = env.final_state(0);
+  const task::Errors err = task::errors(t, s.eta[0], s.eta[1], s.eta[5]);
+  EXPECT_TRUE(task::berthing(t, err, s.eta[5], s.nu[0], s.nu[1]));
+  EXPECT_GT(err.e_d, t.dock_e_d_max);  // the thesis's conditions do not hold yet
+  EXPECT_FALSE(task::docked(t, err, s.nu[0]));
+
+  // The step before, the hull was clear of the body: the episode ends at the first touch. Without
+  // berth_docks the same episode is still running at that step (the vessel must slide on into the
+  // body until e_d <= e_d_max).
+  TaskConfig plain = with_collision(CollisionMode::fail);
+  DockingEnv penv = one_env(plain, x0, y0, psi0, u0);
+  std::vector<float> a{0.f, 0.f};
+  for (int k = 0; k < e.steps; ++k) {
+    const VesselState before = penv.state().vessel(0);
+    EXPECT_EQ(task::hull_touches_dock(t, before.eta[0], before.eta[1], before.eta[5]), false) << "step " << k;
+    penv.step(a.data(), a.size());
+  }
+  EXPECT_EQ(penv.outcome()[0], 0);
+  EXPECT_TRUE(task::hull_touches_dock(t, penv.state().vessel(0).eta[0], penv.state().vessel(0).eta[1],
+                                      penv.state().vessel(0).eta[5]));
+
+  // Collisions stay collisions: 60 deg off the dock's heading, and full ahead from 4 m.
+  DockingEnv side = one_env(berth, 1.0, 0.0, kPi + kPi / 3, 0.15);
+  EXPECT_EQ(run_until_end(side, 0.f, 0.f, 400).outcome, Outcome::collision);
+  DockingEnv fast = one_env(berth, 4.0, 0.0, kPi, 1.0);
+  EXPECT_EQ(run_until_end(fast, 1.f, 1.f).outcome, Outcome::collision);
 }
 
 TEST(DockCollision, OffChangesNothingAndReportChangesNothingButTheRecords) {
@@ -270,6 +321,25 @@ TEST(DockCollision, ConfigKeysAreValidated) {
   EXPECT_NE(error_of("dock.body_depth=-1.0").find("dock.body_depth: must be > 0"), std::string::npos);
   EXPECT_NE(error_of("dock.body_depth=nan").find("dock.body_depth: must be finite"), std::string::npos);
   EXPECT_NE(error_of("dock.body_width=2.0").find("unknown key 'dock.body_width'"), std::string::npos);
+  // berth_docks ends episodes at a contact: only with "fail" ("report" leaves every outcome as "off").
+  const std::string berth_off = error_of("dock.berth_docks=true");
+  EXPECT_NE(berth_off.find("dock.berth_docks"), std::string::npos) << berth_off;
+  EXPECT_NE(berth_off.find("dock.collision = \"fail\""), std::string::npos) << berth_off;
+  RunConfig b;
+  apply_override(b, "dock.collision=\"fail\"");
+  apply_override(b, "dock.berth_docks=true");
+  EXPECT_TRUE(b.task.dock.berth_docks);
+  EXPECT_EQ(parse_task_config(to_toml(b.task)), b.task);
+  EXPECT_NE(error_of("dock.berth_docks=1").find("dock.berth_docks"), std::string::npos);
+  // --set applies its overrides together: the relation holds whatever their order.
+  RunConfig both;
+  apply_overrides(both, {"dock.berth_docks=true", "dock.collision=\"fail\""});
+  EXPECT_TRUE(both.task.dock.berth_docks);
+  EXPECT_EQ(both.task.dock.collision, CollisionMode::fail);
+  RunConfig untouched;
+  EXPECT_THROW(apply_overrides(untouched, {"dock.berth_docks=true", "dock.collision=\"report\""}), ConfigError);
+  EXPECT_FALSE(untouched.task.dock.berth_docks);  // all or nothing
+  EXPECT_EQ(untouched.task.dock.collision, CollisionMode::off);
   try {
     parse_task_config("[dock]\ncollision = \"sometimes\"\n", "t.toml");
     FAIL() << "no error";

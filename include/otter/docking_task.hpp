@@ -71,6 +71,7 @@ struct TaskConstants {
   // behind the face x = x_d [m], half length and half beam of the hull [m] (the Otter's L = 2 m,
   // B = 1.08 m, otter-model.md §2; DockingEnv sets them from its model)
   CollisionMode collision;
+  bool berth_docks;  // dock.berth_docks: a berthing contact ends the episode as docked
   double body_half_width, body_depth, hull_half_L, hull_half_B;
   // observation
   bool measured_current, valid_flags;
@@ -123,6 +124,7 @@ inline TaskConstants TaskConstants::from(const TaskConfig& c) {
   t.dock_u_max = c.dock.u_max;
   t.dock_e_psi_max = deg2rad(c.dock.e_psi_max_deg);
   t.collision = c.dock.collision;
+  t.berth_docks = c.dock.berth_docks;
   t.body_half_width = c.dock.body_half_width;
   t.body_depth = c.dock.body_depth;
   t.hull_half_L = 1.0;
@@ -229,12 +231,17 @@ inline bool hull_touches_dock(const TaskConstants& t, double x, double y, double
 // (x~ >= x_min) and within the acceptance region's width (abs(y~) <= e_d_max). (e_d <= e_d_max
 // itself is not required: a hull 1 m from its centre to its bow touches the face before e_d
 // reaches 1 m unless it comes in straight.) Contact otherwise is a collision.
+inline bool berth_conditions(const TaskConstants& t, const Errors& e, double u, double v) {
+  return std::sqrt(u * u + v * v) <= t.dock_u_max && u >= t.dock_u_min && std::abs(e.e_psi) <= t.dock_e_psi_max &&
+         e.x_t >= t.dock_x_min && std::abs(e.y_t) <= t.dock_e_d_max;
+}
 inline bool collision(const TaskConstants& t, const Errors& e, double psi, double u, double v) {
-  if (!hull_touches_dock(t, e.x_t + t.x_d, e.y_t + t.y_d, psi)) return false;
-  const bool berth = std::sqrt(u * u + v * v) <= t.dock_u_max && u >= t.dock_u_min &&
-                     std::abs(e.e_psi) <= t.dock_e_psi_max && e.x_t >= t.dock_x_min &&
-                     std::abs(e.y_t) <= t.dock_e_d_max;
-  return !berth;
+  return hull_touches_dock(t, e.x_t + t.x_d, e.y_t + t.y_d, psi) && !berth_conditions(t, e, u, v);
+}
+// A berthing contact: the hull touches the body and meets those conditions. With dock.berth_docks
+// (and dock.collision = "fail") it ends the episode as docked.
+inline bool berthing(const TaskConstants& t, const Errors& e, double psi, double u, double v) {
+  return hull_touches_dock(t, e.x_t + t.x_d, e.y_t + t.y_d, psi) && berth_conditions(t, e, u, v);
 }
 
 // r_epsi's target heading error [rad] in a current of speed V_c [m/s] flowing towards beta_c [rad]
@@ -509,11 +516,13 @@ inline RewardF shaping_f(const TaskConstantsF& t, float e_d2, float e_d, float e
   return rw;
 }
 
-// task::collision() in float lanes (1 = collision), from the state components and sin/cos of psi.
+// The contact of task::collision() and task::berthing() in float lanes: kContactNone, kContactCollision
+// or kContactBerthing, from the state components and sin/cos of psi.
 // Decided in float on the float state (no double fall-back: a contact a float rounding away from
 // the edge of the body has no threshold the task pays differently on either side of, as docking
 // does).
-inline std::int32_t collision_f(const TaskConstantsF& t, float x, float y, float sp, float cp, float u, float v,
+inline constexpr std::int32_t kContactNone = 0, kContactCollision = 1, kContactBerthing = 2;
+inline std::int32_t contact_f(const TaskConstantsF& t, float x, float y, float sp, float cp, float u, float v,
                                 float x_t, float y_t, float e_psi) {
   using namespace simd;
   auto fabs_ = [](float q) { return lt(q, 0.0f) ? -q : q; };
@@ -525,7 +534,12 @@ inline std::int32_t collision_f(const TaskConstantsF& t, float x, float y, float
                      lt(fabs_(dy * cp - dx * sp), t.hull_b + t.body_hd * as + t.body_w * ac);
   const bool berth = le(u * u + v * v, t.dock_U2_max) & ge(u, t.dock_u_lo) & le(fabs_(e_psi), t.dock_e_psi_max) &
                      ge(x_t, t.dock_x_min) & le(fabs_(y_t), t.dock_e_d_max);
-  return (touch & !berth) ? 1 : 0;
+  return touch ? (berth ? kContactBerthing : kContactCollision) : kContactNone;
+}
+// task::collision() in float lanes (1 = collision).
+inline std::int32_t collision_f(const TaskConstantsF& t, float x, float y, float sp, float cp, float u, float v,
+                                float x_t, float y_t, float e_psi) {
+  return contact_f(t, x, y, sp, cp, u, v, x_t, y_t, e_psi) == kContactCollision ? 1 : 0;
 }
 
 // Reward::total() in float, same order.
