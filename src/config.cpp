@@ -190,6 +190,7 @@ void visit_learner(V&& v, C&... cs) {
   OTTER_F(ppo, norm_reward, any);
   OTTER_F(ppo, reward_clip, positive);
   OTTER_F(ppo, bootstrap_truncated, any);
+  OTTER_F(ppo, mirror, any);
 
   OTTER_F(train, algo, algo);
   OTTER_F(train, envs, at_least_1);

@@ -416,6 +416,56 @@ void DockingEnv::set_threads(int threads) {
 
 double DockingEnv::action_to_n(double a) const { return a >= 0 ? a * model_.n_max : -a * model_.n_min; }
 
+// The reflection about the dock's axis (the world's x axis through the dock): y -> -y,
+// psi -> -psi, beta_c -> -beta_c, the left and right propellers swapped. It maps the task onto
+// itself when everything the env draws or checks is symmetric about that axis: the dock, the area,
+// the starts (psi0_by_side splits at y0 = 0), the current's directions and their observation. The
+// Otter model (l1 = -l2, no lateral offsets), the sensor noise, the faults (a bias per axis,
+// outliers in a uniform direction) and the model draws (payload y offset and each propeller's gain
+// within symmetric ranges) are symmetric in distribution for every config.
+std::optional<Mirror> DockingEnv::mirror(std::string* why_not) const {
+  auto refuse = [&](const std::string& why) -> std::optional<Mirror> {
+    if (why_not) *why_not = "the task is not symmetric about the dock's axis: " + why;
+    return std::nullopt;
+  };
+  const double psi_d = std::fmod(std::fabs(cfg_.world.psi_d_deg), 360.0);
+  if (psi_d != 0.0 && psi_d != 180.0) return refuse("world.psi_d_deg is not 0 or 180");
+  if (cfg_.world.y_d != 0.0) return refuse("world.y_d is not 0");
+  if (cfg_.world.y_min != -cfg_.world.y_max) return refuse("world.y_min is not -world.y_max");
+  if (cfg_.init.y0_min != -cfg_.init.y0_max) return refuse("init.y0_min is not -init.y0_max");
+  if (cfg_.current.enabled) {
+    if (cfg_.current.dir_min_deg + cfg_.current.dir_max_deg != 360.0)
+      return refuse("current.dir_min_deg + current.dir_max_deg is not 360");
+  }
+  if (cfg_.obs.measured_current && cfg_.obs.current_dir_center_deg != 180.0)
+    return refuse("obs.current_dir_center_deg is not 180");
+  Mirror m;
+  auto add = [&](int index, float sign) {
+    m.obs_index.push_back(index);
+    m.obs_sign.push_back(sign);
+  };
+  // x~, y~, e_psi, u, v, r, e_d, n
+  const float s1[] = {1, -1, -1, 1, -1, -1, 1, 1};
+  for (int i = 0; i < 8; ++i) add(i, s1[i]);
+  if (cfg_.obs.measured_current) {
+    add(8, 1);    // V_c
+    add(9, -1);   // beta_c about 180 deg
+  }
+  if (cfg_.obs.valid_flags) {
+    const int r = tc_.valid_flag_row();
+    add(r, 1);
+    add(r + 1, 1);
+  }
+  if (cfg_.obs.shaft_speeds) {
+    const int r = tc_.shaft_speed_row();
+    add(r + 1, 1);  // left <- right
+    add(r, 1);
+  }
+  m.act_index = {1, 0};
+  m.act_sign = {1, 1};
+  return m;
+}
+
 void DockingEnv::set_fixed_init(int env, const EpisodeInit& init) {
   if (env < 0 || env >= n_)
     throw std::out_of_range("DockingEnv::set_fixed_init: env " + std::to_string(env) + " out of range [0, " +

@@ -566,3 +566,111 @@ TEST(DockingEnv, SetFixedInitChecksItsArguments) {
   env.reset(1);
   EXPECT_EQ(env.episode_init(1).x0, 7.5);
 }
+
+// The mirror (reflection about the dock's axis) maps a trajectory onto the trajectory from the
+// mirrored start under the mirrored actions: observations, rewards and ends, noise off, with lag,
+// the validity flags and the shaft speeds observed so that every row of the map is exercised.
+TEST(DockingEnv, MirrorMapsTrajectoriesOntoMirroredTrajectories) {
+  TaskConfig c = case3();
+  c.sensors.enabled = false;
+  c.sim.propeller = PropellerModel::lag;
+  c.obs.valid_flags = true;
+  c.obs.shaft_speeds = true;
+  DockingEnv env(c, 2, 3, 1);
+  std::string why;
+  const auto m = env.mirror(&why);
+  ASSERT_TRUE(m) << why;
+  const int d = env.obs_dim();
+  ASSERT_EQ(mirror_problem(*m, d, 2), "");
+  const double deg = 3.14159265358979323846 / 180;
+  EpisodeInit a{8.5, 2.0, 200 * deg, 1.0, 0.35, 150 * deg};
+  EpisodeInit b = a;
+  b.y0 = -a.y0;
+  b.psi0 = 360 * deg - a.psi0;
+  b.beta_c = 360 * deg - a.beta_c;
+  env.set_fixed_init(0, a);
+  env.set_fixed_init(1, b);
+  env.reset(5);
+  std::vector<float> act(4);
+  int compared = 0;
+  for (int k = 0; k < 240; ++k) {
+    const rng::Stream s = rng::Stream::make(91, 0, 0, rng::kUser);
+    act[0] = static_cast<float>(s.uniform(2 * k, -0.2, 1));
+    act[1] = static_cast<float>(s.uniform(2 * k + 1, -0.2, 1));
+    act[2] = act[m->act_index[0]] * m->act_sign[0];
+    act[3] = act[m->act_index[1]] * m->act_sign[1];
+    env.step(act.data(), act.size());
+    ASSERT_EQ(env.terminated()[0], env.terminated()[1]) << "step " << k;
+    ASSERT_EQ(env.truncated()[0], env.truncated()[1]) << "step " << k;
+    if (env.terminated()[0]) break;
+    const float* o = env.obs();
+    for (int i = 0; i < d; ++i) {
+      const float want = m->obs_sign[i] * o[m->obs_index[i]];
+      ASSERT_NEAR(o[d + i], want, 2e-4f + 2e-4f * std::fabs(want)) << "obs " << i << " at step " << k;
+    }
+    EXPECT_NEAR(env.reward()[1], env.reward()[0], 1e-3f + 1e-3f * std::fabs(env.reward()[0])) << "step " << k;
+    ++compared;
+  }
+  EXPECT_GT(compared, 100);
+  // The start is not symmetric itself: the map is not the identity on it.
+  const float* o = env.obs();
+  EXPECT_GT(std::fabs(o[1]), 0.05f);
+}
+
+TEST(DockingEnv, MirrorIsRefusedWhenTheConfigIsNotSymmetric) {
+  std::string why;
+  {
+    DockingEnv env(case3(false), 1);
+    const auto m = env.mirror(&why);
+    ASSERT_TRUE(m) << why;
+    EXPECT_EQ(m->obs_index.size(), 8u);
+    EXPECT_EQ(mirror_problem(*m, 8, 2), "");
+  }
+  auto refused = [&](TaskConfig c, const char* key) {
+    DockingEnv env(c, 1);
+    why.clear();
+    EXPECT_FALSE(env.mirror(&why)) << key;
+    EXPECT_NE(why.find(key), std::string::npos) << why;
+  };
+  TaskConfig c = case3();
+  c.world.y_d = 0.5;
+  refused(c, "world.y_d");
+  c = case3();
+  c.world.psi_d_deg = 90;
+  refused(c, "world.psi_d_deg");
+  c = case3();
+  c.world.y_min = -4;
+  refused(c, "world.y_min");
+  c = case3();
+  c.init.y0_max = 3;
+  refused(c, "init.y0_min");
+  c = case3();
+  c.current.dir_min_deg = 100;
+  refused(c, "current.dir_min_deg");
+  c = case3();
+  c.obs.current_dir_center_deg = 170;
+  refused(c, "obs.current_dir_center_deg");
+  c = case3();
+  c.current.enabled = false;
+  c.current.dir_min_deg = 100;  // no current drawn: the range does not matter
+  DockingEnv env(c, 1);
+  EXPECT_TRUE(env.mirror(&why)) << why;
+}
+
+TEST(VecEnvMirror, MirrorProblemNamesWhatIsWrong) {
+  Mirror m{{1, 0, 2}, {1, 1, -1}, {1, 0}, {1, 1}};
+  EXPECT_EQ(mirror_problem(m, 3, 2), "");
+  EXPECT_NE(mirror_problem(m, 4, 2).find("4 entries"), std::string::npos);
+  Mirror bad = m;
+  bad.obs_index = {1, 2, 0};
+  EXPECT_NE(mirror_problem(bad, 3, 2).find("involution"), std::string::npos);
+  bad = m;
+  bad.obs_index = {0, 1, 7};
+  EXPECT_NE(mirror_problem(bad, 3, 2).find("out of range"), std::string::npos);
+  bad = m;
+  bad.obs_sign = {1, -1, -1};
+  EXPECT_NE(mirror_problem(bad, 3, 2).find("swapped"), std::string::npos);
+  bad = m;
+  bad.act_sign = {0.5f, 0.5f};
+  EXPECT_NE(mirror_problem(bad, 3, 2).find("act_sign"), std::string::npos);
+}

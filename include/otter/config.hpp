@@ -271,6 +271,11 @@ struct PPOConfig {
   bool norm_reward = true;              // scale by running std of the discounted return
   double reward_clip = 10.0;            // clip scaled rewards to +-reward_clip
   bool bootstrap_truncated = true;      // truncated episodes bootstrap from V(final obs)
+  // Mirror-equivariant networks (the env's VecEnv::mirror, for the docking task the reflection about
+  // the dock's axis): mean(obs) = (f(obs) + S f(S obs)) / 2, V(obs) = (g(obs) + g(S obs)) / 2, the
+  // two propellers' log-std tied, the observation statistics symmetrised. A policy then does on one
+  // side whatever it learnt on the other (docs/training.md). Costs a second pass of both MLPs.
+  bool mirror = false;
 };
 
 // [ddpg] and [td3]: the off-policy learners (train/include/otter_rl/offpolicy.hpp). One struct for

@@ -108,6 +108,11 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   // Outcome of the episode that ended in the last step (running if it did not end), num_envs.
   const std::uint8_t* outcome() const { return outcome_.data(); }
 
+  // The reflection about the dock's axis (VecEnv::mirror) when the config is symmetric about it
+  // (docking_env.cpp lists the conditions); else nullopt, and *why_not names the first key that
+  // breaks the symmetry.
+  std::optional<Mirror> mirror(std::string* why_not = nullptr) const override;
+
   // Evaluation: instead of drawing initial states, start env i's next episodes from `init`
   // (applies at reset() and at every autoreset of env i until cleared). Throws std::out_of_range for
   // a bad env and std::invalid_argument for a non-finite value, a negative current speed or

@@ -11,6 +11,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -32,6 +33,21 @@ struct InputCounters {
   std::int64_t clipped_actions = 0;    // components clipped into [-1, 1]
   std::int64_t diverged = 0;           // vessels whose state went non-finite
 };
+
+// A mirror symmetry of a task: a reflection S of the world onto itself (for the docking task, about
+// the dock's axis) that maps every trajectory to a trajectory of the same probability and reward
+// when observations and actions are mapped with it:
+//   (S obs)[i] = obs_sign[i] * obs[obs_index[i]],   (S act)[j] = act_sign[j] * act[act_index[j]].
+// S is an involution (S S = identity): index[index[i]] == i and sign[i] * sign[index[i]] == 1.
+// A trainer may use it to make a policy equivariant, pi(S obs) = S pi(obs) (ppo.mirror).
+struct Mirror {
+  std::vector<int> obs_index;
+  std::vector<float> obs_sign;  // +1 or -1
+  std::vector<int> act_index;
+  std::vector<float> act_sign;  // +1 or -1
+};
+// "" if `m` is a valid mirror of an env with these dimensions, else what is wrong with it.
+std::string mirror_problem(const Mirror& m, int obs_dim, int act_dim);
 
 class VecEnv {
  public:
@@ -55,6 +71,13 @@ class VecEnv {
   virtual const std::uint8_t* truncated() const = 0;   // num_envs, 0/1
   // Episodes that ended in the last step(), in env order.
   virtual const std::vector<EpisodeStats>& finished() const = 0;
+
+  // The task's mirror symmetry (above), or nullopt when it has none; then *why_not (if given)
+  // says why (for DockingEnv: which config key breaks the symmetry).
+  virtual std::optional<Mirror> mirror(std::string* why_not = nullptr) const {
+    if (why_not) *why_not = "this environment defines no mirror symmetry";
+    return std::nullopt;
+  }
 };
 
 }  // namespace otter

@@ -68,6 +68,38 @@ std::vector<int> meta_widths(const TensorDict& d, const std::string& key, const 
   return w;
 }
 
+// meta.mirror.{obs,act}_{index,sign}: the network's mirror (ppo.mirror), if the checkpoint has one.
+std::optional<Mirror> meta_mirror(const TensorDict& d, const std::string& source, int obs_dim, int act_dim) {
+  if (!d.count("meta.mirror.obs_index")) return std::nullopt;
+  Mirror m;
+  auto index = [&](const char* key, int dim) {
+    const torch::Tensor& t = require_tensor(d, key, source);
+    if (t.dim() != 1 || t.numel() != dim || t.scalar_type() != torch::kInt64)
+      throw CheckpointError("checkpoint '" + source + "': " + key + " must be " + std::to_string(dim) + " int64 values");
+    auto c = t.contiguous();
+    std::vector<int> v;
+    for (std::int64_t i = 0; i < dim; ++i) {
+      const std::int64_t x = c.data_ptr<std::int64_t>()[i];
+      v.push_back(x < 0 || x >= dim ? -1 : static_cast<int>(x));
+    }
+    return v;
+  };
+  auto sign = [&](const char* key, int dim) {
+    const torch::Tensor& t = require_tensor(d, key, source);
+    if (t.dim() != 1 || t.numel() != dim || t.scalar_type() != torch::kFloat32)
+      throw CheckpointError("checkpoint '" + source + "': " + key + " must be " + std::to_string(dim) + " float32 values");
+    auto c = t.contiguous();
+    return std::vector<float>(c.data_ptr<float>(), c.data_ptr<float>() + dim);
+  };
+  m.obs_index = index("meta.mirror.obs_index", obs_dim);
+  m.obs_sign = sign("meta.mirror.obs_sign", obs_dim);
+  m.act_index = index("meta.mirror.act_index", act_dim);
+  m.act_sign = sign("meta.mirror.act_sign", act_dim);
+  const std::string p = mirror_problem(m, obs_dim, act_dim);
+  if (!p.empty()) throw CheckpointError("checkpoint '" + source + "': meta.mirror.* is not a mirror: " + p);
+  return m;
+}
+
 }  // namespace
 
 void save_policy(TensorDict& d, const ActorCritic& model, const PPOConfig& p) {
@@ -80,6 +112,12 @@ void save_policy(TensorDict& d, const ActorCritic& model, const PPOConfig& p) {
   d["meta.activation"] = bytes_to_tensor(s.activation);
   d["meta.norm_obs"] = int_tensor(p.norm_obs ? 1 : 0);
   d["meta.obs_clip"] = torch::tensor(p.obs_clip, torch::kFloat64);
+  if (s.mirror) {
+    d["meta.mirror.obs_index"] = int_vec(s.mirror->obs_index);
+    d["meta.mirror.obs_sign"] = torch::tensor(s.mirror->obs_sign, torch::kFloat32);
+    d["meta.mirror.act_index"] = int_vec(s.mirror->act_index);
+    d["meta.mirror.act_sign"] = torch::tensor(s.mirror->act_sign, torch::kFloat32);
+  }
   for (const auto& np : model->named_parameters()) d["model." + np.key()] = np.value().detach().clone();
 }
 
@@ -122,7 +160,9 @@ void save_off_policy_meta(TensorDict& d, const RunConfig& cfg, int obs_dim, int 
 }
 
 DeterministicPolicy::DeterministicPolicy(const NetSpec& spec, bool norm_obs, double obs_clip)
-    : spec_(spec), model_(spec, 0), norm_(spec.obs_dim, norm_obs, obs_clip) {}
+    : spec_(spec), model_(spec, 0), norm_(spec.obs_dim, norm_obs, obs_clip) {
+  if (spec.mirror) norm_.set_mirror(*spec.mirror);
+}
 
 DeterministicPolicy DeterministicPolicy::load(const std::string& path) { return from_tensors(load_tensors(path), path); }
 
@@ -148,6 +188,9 @@ DeterministicPolicy DeterministicPolicy::from_tensors(const TensorDict& d, const
   if (n_weights > kMaxWeights)
     throw CheckpointError("checkpoint '" + path + "': its meta.* entries describe networks of " +
                           std::to_string(n_weights) + " weights, more than " + std::to_string(kMaxWeights));
+  s.mirror = meta_mirror(d, path, s.obs_dim, s.act_dim);
+  if (s.mirror && algo != "ppo")
+    throw CheckpointError("checkpoint '" + path + "': meta.mirror.* in a " + algo + " checkpoint (only PPO's networks have a mirror)");
   const double obs_clip = meta_double(d, "meta.obs_clip", path);
   if (!(obs_clip > 0))
     throw CheckpointError("checkpoint '" + path + "': meta.obs_clip must be > 0, got " + std::to_string(obs_clip));
@@ -207,7 +250,7 @@ std::unique_ptr<CheckpointPolicy> CheckpointPolicy::load(const std::string& path
                           " actor: stochastic evaluation needs a PPO checkpoint's Gaussian policy");
   if (stochastic) {
     // The deterministic policy already holds the network and the frozen normaliser.
-    p->std_ = p->det_->model()->log_std.detach().exp().to(torch::kFloat32).contiguous();
+    p->std_ = p->det_->model()->policy_log_std().detach().exp().to(torch::kFloat32).contiguous();
   }
   return p;
 }

@@ -21,8 +21,11 @@ otter_policy::PolicyData export_policy(DeterministicPolicy& policy, const std::s
     throw CheckpointError("checkpoint '" + source + "': a " + policy.algo() +
                           " actor ends in tanh, which otter_policy's format v1 cannot represent (it clips); only PPO "
                           "checkpoints can be exported");
-  ActorCritic& model = policy.model();
   const NetSpec& spec = policy.spec();
+  if (spec.mirror)
+    throw CheckpointError("checkpoint '" + source + "': a mirror-equivariant actor (ppo.mirror), which otter_policy's "
+                          "format v1 cannot represent (it runs one pass of the MLP)");
+  ActorCritic& model = policy.model();
   otter_policy::PolicyData d;
   d.obs_dim = static_cast<std::uint32_t>(spec.obs_dim);
   d.act_dim = static_cast<std::uint32_t>(spec.act_dim);

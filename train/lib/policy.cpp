@@ -103,10 +103,43 @@ ActorCriticImpl::ActorCriticImpl(const NetSpec& spec, std::uint64_t init_seed) :
   actor = register_module("actor", make_mlp(spec.obs_dim, spec.actor_hidden, spec.act_dim, spec.activation, 0.01, gen));
   critic = register_module("critic", make_mlp(spec.obs_dim, spec.critic_hidden, 1, spec.activation, 1.0, gen));
   log_std = register_parameter("log_std", torch::full({spec.act_dim}, spec.log_std_init, torch::kFloat32));
+  if (spec.mirror) {
+    const std::string p = otter::mirror_problem(*spec.mirror, spec.obs_dim, spec.act_dim);
+    if (!p.empty()) throw std::invalid_argument("invalid mirror: " + p);
+    auto idx = [](const std::vector<int>& v) {
+      return torch::tensor(std::vector<std::int64_t>(v.begin(), v.end()), torch::kInt64);
+    };
+    obs_index_ = idx(spec.mirror->obs_index);
+    act_index_ = idx(spec.mirror->act_index);
+    obs_sign_ = torch::tensor(spec.mirror->obs_sign, torch::kFloat32);
+    act_sign_ = torch::tensor(spec.mirror->act_sign, torch::kFloat32);
+  }
 }
 
-torch::Tensor ActorCriticImpl::action_mean(const torch::Tensor& obs) { return actor->forward(obs); }
-torch::Tensor ActorCriticImpl::value(const torch::Tensor& obs) { return critic->forward(obs).squeeze(-1); }
+torch::Tensor ActorCriticImpl::mirror_obs(const torch::Tensor& obs) const {
+  return obs.index_select(1, obs_index_) * obs_sign_;
+}
+
+// With a mirror, one pass over [obs; S obs] (2B rows), then the average of f(o) and S f(S o).
+torch::Tensor ActorCriticImpl::action_mean(const torch::Tensor& obs) {
+  if (!spec_.mirror) return actor->forward(obs);
+  const auto B = obs.size(0);
+  auto both = actor->forward(torch::cat({obs, mirror_obs(obs)}, 0));
+  auto mirrored = both.narrow(0, B, B).index_select(1, act_index_) * act_sign_;
+  return 0.5 * (both.narrow(0, 0, B) + mirrored);
+}
+
+torch::Tensor ActorCriticImpl::value(const torch::Tensor& obs) {
+  if (!spec_.mirror) return critic->forward(obs).squeeze(-1);
+  const auto B = obs.size(0);
+  auto both = critic->forward(torch::cat({obs, mirror_obs(obs)}, 0)).squeeze(-1);
+  return 0.5 * (both.narrow(0, 0, B) + both.narrow(0, B, B));
+}
+
+torch::Tensor ActorCriticImpl::policy_log_std() const {
+  if (!spec_.mirror) return log_std;
+  return 0.5 * (log_std + log_std.index_select(0, act_index_));
+}
 
 torch::Tensor gaussian_log_prob(const torch::Tensor& a, const torch::Tensor& mean, const torch::Tensor& log_std) {
   auto z = (a - mean) * torch::exp(-log_std);

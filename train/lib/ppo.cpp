@@ -155,7 +155,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
           auto adv_c = mb_adv.narrow(0, c, len);
           auto ret_c = ret.index_select(0, idx_c);
           auto mean = m->action_mean(o);
-          auto logp = gaussian_log_prob(act.index_select(0, idx_c), mean, m->log_std);
+          auto logp = gaussian_log_prob(act.index_select(0, idx_c), mean, m->policy_log_std());
           auto log_ratio = logp - old_logp.index_select(0, idx_c);
           auto ratio = log_ratio.exp();
           {
@@ -209,7 +209,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
       }
       kl *= inv_n, cf *= inv_n, pg *= inv_n, vl *= inv_n;
       // Entropy bonus (detail 1.10): state-independent, so its minibatch mean is itself.
-      auto entropy = gaussian_entropy(model_->log_std);
+      auto entropy = gaussian_entropy(model_->policy_log_std());
       if (cfg_.ent_coef != 0) (-cfg_.ent_coef * entropy).backward();
       const double ent = entropy.item<double>();
       const double loss = pg - cfg_.ent_coef * ent + cfg_.vf_coef * vl;

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
+#include <string>
 
 namespace otter::rl {
 
@@ -38,12 +40,34 @@ void RunningMeanStd::load(const TensorDict& d, const std::string& prefix) {
   count_ = d.at(prefix + ".count").item<double>();
 }
 
+void RunningMeanStd::symmetrize(const std::vector<int>& index, const std::vector<float>& sign) {
+  if (static_cast<int>(index.size()) != dim() || static_cast<int>(sign.size()) != dim())
+    throw std::invalid_argument("RunningMeanStd::symmetrize: the mirror has " + std::to_string(index.size()) +
+                                " entries, the statistics " + std::to_string(dim()));
+  auto idx = torch::tensor(std::vector<std::int64_t>(index.begin(), index.end()), torch::kInt64);
+  auto sg = torch::tensor(std::vector<double>(sign.begin(), sign.end()), torch::kFloat64);
+  auto m_tilde = mean_.index_select(0, idx) * sg;
+  auto v_tilde = var_.index_select(0, idx);
+  auto dm = mean_ - m_tilde;
+  auto mean = 0.5 * (mean_ + m_tilde);
+  var_ = 0.5 * (var_ + v_tilde) + 0.25 * dm * dm;
+  mean_ = mean;
+}
+
 ObsNormalizer::ObsNormalizer(int obs_dim, bool enabled, double clip)
     : rms_(obs_dim), enabled_(enabled), clip_(clip) {
   refresh();
 }
 
+void ObsNormalizer::set_mirror(const otter::Mirror& m) {
+  const std::string p = otter::mirror_problem(m, rms_.dim(), static_cast<int>(m.act_index.size()));
+  if (!p.empty()) throw std::invalid_argument("ObsNormalizer::set_mirror: " + p);
+  mirror_ = m;
+  refresh();
+}
+
 void ObsNormalizer::refresh() {
+  if (mirror_) rms_.symmetrize(mirror_->obs_index, mirror_->obs_sign);
   mean_f_ = rms_.mean().to(torch::kFloat32);
   inv_std_f_ = (rms_.var() + kNormEps).rsqrt().to(torch::kFloat32);
 }

@@ -44,8 +44,16 @@ Moments global_moments(const torch::Tensor& sums, std::int64_t at, std::int64_t 
 
 }  // namespace
 
-NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h) {
+NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h, const VecEnv* env) {
   NetSpec s;
+  if (p.mirror) {
+    if (!env) throw std::invalid_argument("ppo.mirror = true needs the env's mirror symmetry");
+    std::string why;
+    s.mirror = env->mirror(&why);
+    if (!s.mirror) throw std::invalid_argument("ppo.mirror = true, but " + why);
+    const std::string problem = mirror_problem(*s.mirror, obs_dim, act_dim);
+    if (!problem.empty()) throw std::invalid_argument("ppo.mirror = true, but the env's mirror is invalid: " + problem);
+  }
   s.obs_dim = obs_dim;
   s.act_dim = act_dim;
   s.actor_hidden = p.actor_hidden;
@@ -65,7 +73,7 @@ Trainer::Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm, bool rank_sampli
       T_(cfg.ppo.steps_per_env),
       obs_dim_(env.obs_dim()),
       act_dim_(env.act_dim()),
-      model_(net_spec(cfg.ppo, obs_dim_, act_dim_, cfg.task.sim.h), rng::mix_seed(cfg.train.seed, kInitStream, 0)),
+      model_(net_spec(cfg.ppo, obs_dim_, act_dim_, cfg.task.sim.h, &env), rng::mix_seed(cfg.train.seed, kInitStream, 0)),
       updater_(model_, cfg.ppo, resolve_threads(cfg.train.threads)),
       obs_norm_(obs_dim_, cfg.ppo.norm_obs, cfg.ppo.obs_clip),
       rew_scale_(N_, step_gamma(cfg.ppo, cfg.task.sim.h), cfg.ppo.norm_reward, cfg.ppo.reward_clip),
@@ -73,6 +81,7 @@ Trainer::Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm, bool rank_sampli
       gamma_(step_gamma(cfg.ppo, cfg.task.sim.h)),
       lambda_(step_lambda(cfg.ppo, cfg.task.sim.h)),
       start_(std::chrono::steady_clock::now()) {
+  if (model_->spec().mirror) obs_norm_.set_mirror(*model_->spec().mirror);
   N_total_ = N_;
   env_offset_ = 0;
   if (comm_) {
@@ -179,7 +188,7 @@ void Trainer::rollout(IterationMetrics& m) {
   using clock = std::chrono::steady_clock;
   auto& b = buf_;
   const bool boot = cfg_.ppo.bootstrap_truncated;
-  const torch::Tensor log_std = model_->log_std.detach();
+  const torch::Tensor log_std = model_->policy_log_std().detach();
   const torch::Tensor std_dev = log_std.exp();
   double env_s = 0, ret_sum = 0, len_sum = 0;
   std::int64_t episodes = 0, succeeded = 0;
@@ -334,7 +343,7 @@ IterationMetrics Trainer::iterate() {
     m.wall_s = w.item<double>();
   }
   wall_s_ = m.wall_s;
-  m.action_std = model_->log_std.detach().exp().mean().item<double>();
+  m.action_std = model_->policy_log_std().detach().exp().mean().item<double>();
   return m;
 }
 

@@ -4,13 +4,23 @@
 //
 // Shapes: obs (B, obs_dim) float32 (already normalised); mean (B, act_dim); value (B).
 // Parameter names (checkpoints): actor.<i>.weight/bias, critic.<i>.weight/bias, log_std.
+//
+// With a mirror (NetSpec::mirror, ppo.mirror: a symmetry S of the task, otter::Mirror) both
+// networks are made equivariant by averaging over {1, S}: mean(o) = (f(o) + S_a f(S_o o)) / 2 and
+// value(o) = (g(o) + g(S_o o)) / 2, and the Gaussian's log-std is policy_log_std() = (log_std +
+// log_std[act_index]) / 2, so that pi(a | o) = pi(S_a a | S_o o) exactly. The observations given
+// must be normalised by statistics symmetric under S (ObsNormalizer::set_mirror) so that S commutes
+// with normalisation. The parameters are the same as without a mirror.
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include <torch/torch.h>
+
+#include "otter/vec_env.hpp"
 
 namespace otter::rl {
 
@@ -19,6 +29,7 @@ struct NetSpec {
   std::vector<int> actor_hidden{64, 64}, critic_hidden{64, 64};
   std::string activation = "tanh";  // "tanh" | "relu"
   double log_std_init = -0.5;
+  std::optional<otter::Mirror> mirror;  // equivariant networks (above); nullopt = plain MLPs
 };
 
 class ActorCriticImpl : public torch::nn::Module {
@@ -27,13 +38,19 @@ class ActorCriticImpl : public torch::nn::Module {
   ActorCriticImpl(const NetSpec& spec, std::uint64_t init_seed);
   torch::Tensor action_mean(const torch::Tensor& obs);  // (B, act_dim)
   torch::Tensor value(const torch::Tensor& obs);        // (B)
+  // The log-std of the policy's Gaussian: log_std, or with a mirror its symmetrised form (act_dim).
+  torch::Tensor policy_log_std() const;
   const NetSpec& spec() const { return spec_; }
 
   torch::nn::Sequential actor{nullptr}, critic{nullptr};
   torch::Tensor log_std;  // (act_dim)
 
  private:
+  // S obs for normalised obs rows (B, obs_dim) (defined with a mirror only).
+  torch::Tensor mirror_obs(const torch::Tensor& obs) const;
+
   NetSpec spec_;
+  torch::Tensor obs_index_, obs_sign_, act_index_, act_sign_;  // the mirror as tensors
 };
 TORCH_MODULE(ActorCritic);
 

@@ -4,9 +4,12 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
+#include <vector>
 
 #include <torch/torch.h>
 
+#include "otter/vec_env.hpp"
 #include "otter_rl/checkpoint.hpp"
 
 namespace otter::rl {
@@ -29,6 +32,11 @@ class RunningMeanStd {
   const torch::Tensor& mean() const { return mean_; }  // (dim) float64
   const torch::Tensor& var() const { return var_; }    // (dim) float64
   double count() const { return count_; }
+  // Replace the statistics by those of the equal mixture of the data and its mirror image
+  // x'[i] = sign[i] x[index[i]] (an involution, otter::Mirror): mean' = (m + m~) / 2,
+  // var' = (v + v~) / 2 + (m - m~)^2 / 4, with m~[i] = sign[i] m[index[i]] and v~[i] = v[index[i]].
+  // The count is kept. Afterwards mean[i] = sign[i] mean[index[i]] and var[i] = var[index[i]].
+  void symmetrize(const std::vector<int>& index, const std::vector<float>& sign);
 
   void save(TensorDict& d, const std::string& prefix) const;  // prefix.{mean,var,count}
   void load(const TensorDict& d, const std::string& prefix);
@@ -50,6 +58,9 @@ class ObsNormalizer {
   void merge(double n, const torch::Tensor& batch_mean, const torch::Tensor& batch_var);
   // out (B, obs_dim) float32, may alias nothing; raw (B, obs_dim) float32.
   void normalize(const torch::Tensor& raw, torch::Tensor& out) const;
+  // Keep the statistics symmetric under `m` (RunningMeanStd::symmetrize after every update, merge
+  // and load, and now), so that normalize(S x) = S normalize(x) exactly (ppo.mirror).
+  void set_mirror(const otter::Mirror& m);
   torch::Tensor normalize(const torch::Tensor& raw) const;
   bool enabled() const { return enabled_; }
   double clip() const { return clip_; }
@@ -61,6 +72,7 @@ class ObsNormalizer {
  private:
   void refresh();
   RunningMeanStd rms_;
+  std::optional<otter::Mirror> mirror_;
   bool enabled_;
   double clip_;
   torch::Tensor mean_f_, inv_std_f_;  // float32 copies of the statistics used by normalize()

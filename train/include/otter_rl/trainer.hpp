@@ -34,7 +34,8 @@ constexpr std::uint64_t kInitStream = 1, kIterStream = 2, kEnvResetStream = 3, k
 
 // The networks that the learner settings describe, for obs_dim inputs and act_dim actions, and
 // a task with control period h [s] (0: log_std_init as given, ignoring ppo.time_base_s).
-NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h = 0.0);
+// With ppo.mirror, the networks take `env`'s mirror (std::invalid_argument naming why if it has none).
+NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h = 0.0, const VecEnv* env = nullptr);
 
 class Trainer {
  public:
