@@ -272,6 +272,16 @@ Status Policy::install(const PolicyView& v, Error* err) {
   if (!(std::isfinite(v.action.n_max) && v.action.n_max > 0 && std::isfinite(v.action.n_min) && v.action.n_min < 0))
     return fail(err, Status::bad_layout, where, "propeller limits n_max %g, n_min %g rad/s are not > 0 and < 0",
                 v.action.n_max, v.action.n_min);
+  d.mirror = v.mirror;
+  if (v.mirror) {
+    // S z = sign .* z (x1 and x2 swap no entries), and normalise(S x) = S normalise(x) only when
+    // the statistics are symmetric under S: the mean of every negated entry 0.
+    for (std::uint32_t i = 0; i < v.obs_dim; ++i)
+      if (v.norm_obs && kMirrorSign[i] < 0 && d.mean[i] != 0.0f)
+        return fail(err, Status::bad_layout, where,
+                    "a mirror policy whose normaliser mean of entry %u is %g, not 0 (not symmetric)", i,
+                    static_cast<double>(d.mean[i]));
+  }
   d.obs = c;
   d.action = v.action;
   // As task::TaskConstantsF::from(): each constant rounded to float once.
@@ -339,7 +349,8 @@ Status Policy::load_bytes(const void* data, std::size_t size, Error* err, const 
   v.activation = static_cast<Activation>(activation);
   v.norm_obs = (flags & 1u) != 0;
   v.obs.measured_current = (flags & 2u) != 0;
-  if (flags & ~3u) return fail(err, Status::bad_layout, where, "unknown flags 0x%x", flags);
+  v.mirror = (flags & 4u) != 0;
+  if (flags & ~7u) return fail(err, Status::bad_layout, where, "unknown flags 0x%x", flags);
   if (v.obs_dim < 1 || v.obs_dim > static_cast<std::uint32_t>(kMaxObsDim))
     return fail(err, Status::bad_layout, where, "obs_dim %u is not 1 to %d", v.obs_dim, kMaxObsDim);
   if (v.act_dim != static_cast<std::uint32_t>(kActDim))
@@ -449,12 +460,31 @@ Status Policy::load_file(const char* path, Error* err) {
   return load_bytes(buf.get(), got, err, path);
 }
 
+void Policy::mlp(const float* z, float* out) const noexcept {
+  const Data& d = d_;
+  alignas(64) float buf[2][kMaxWidth];
+  const float* x = z;
+  const std::uint32_t layers = d.num_hidden + 1;
+  for (std::uint32_t l = 0; l < layers; ++l) {
+    const std::uint32_t n_out = d.width[l + 1];
+    float* y = l + 1 < layers ? buf[(l + 1) & 1u] : out;
+    dense(d.weight[l], d.bias[l], x, d.width[l], n_out, y);
+    if (l + 1 < layers) {
+      if (d.activation == Activation::tanh) {
+        for (std::uint32_t o = 0; o < n_out; ++o) y[o] = tanh_f(y[o]);
+      } else {
+        for (std::uint32_t o = 0; o < n_out; ++o) y[o] = std::isgreater(y[o], 0.0f) ? y[o] : 0.0f;
+      }
+    }
+    x = y;
+  }
+}
+
 Status Policy::act(const float* obs, float* actions) const noexcept {
   const Data& d = d_;
   actions[0] = actions[1] = 0.0f;
   if (!d.loaded) return Status::not_loaded;
-  alignas(64) float buf[2][kMaxWidth];
-  float* x = buf[0];
+  float z[kMaxObsDim];
   for (std::uint32_t i = 0; i < d.obs_dim; ++i) {
     float v = obs[i];
     if (!std::isfinite(v)) return Status::nonfinite_input;
@@ -464,24 +494,21 @@ Status Policy::act(const float* obs, float* actions) const noexcept {
       v = std::isless(v, -d.clip) ? -d.clip : v;
       v = std::isgreater(v, d.clip) ? d.clip : v;
     }
-    x[i] = v;
+    z[i] = v;
   }
-  const std::uint32_t layers = d.num_hidden + 1;
-  for (std::uint32_t l = 0; l < layers; ++l) {
-    const std::uint32_t out = d.width[l + 1];
-    float* y = buf[(l + 1) & 1u];
-    dense(d.weight[l], d.bias[l], x, d.width[l], out, y);
-    if (l + 1 < layers) {
-      if (d.activation == Activation::tanh) {
-        for (std::uint32_t o = 0; o < out; ++o) y[o] = tanh_f(y[o]);
-      } else {
-        for (std::uint32_t o = 0; o < out; ++o) y[o] = std::isgreater(y[o], 0.0f) ? y[o] : 0.0f;
-      }
-    }
-    x = y;
+  float mean[kActDim];
+  mlp(z, mean);
+  if (d.mirror) {
+    // ActorCritic::action_mean with a mirror: 0.5 * (f(z) + P f(S z)).
+    float sz[kMaxObsDim], m2[kActDim];
+    for (std::uint32_t i = 0; i < d.obs_dim; ++i) sz[i] = kMirrorSign[i] * z[i];
+    mlp(sz, m2);
+    const float m0 = mean[0];
+    mean[0] = 0.5f * (m0 + m2[1]);
+    mean[1] = 0.5f * (mean[1] + m2[0]);
   }
   for (int j = 0; j < kActDim; ++j) {
-    float a = x[j];
+    float a = mean[j];
     a = std::isless(a, -1.0f) ? -1.0f : a;
     actions[j] = std::isgreater(a, 1.0f) ? 1.0f : a;
   }

@@ -20,6 +20,10 @@
 //   act():        a = clip(mean(normalise(obs)), -1, 1), the deterministic actor of
 //                 otter_rl::DeterministicPolicy: normalise(x) = clip((x - mean) / sqrt(var + eps),
 //                 -obs_clip, obs_clip), then the MLP (tanh or relu hidden layers, linear output)
+//                 (a policy trained with ppo.mirror, mirror() true: the mean is the average
+//                 (f(z) + P f(S z)) / 2 of the MLP f on z = normalise(obs) and on its mirror image
+//                 S z, the reflection about the dock's axis: y~, e_psi, v, r and beta_c negated; P
+//                 swaps the two propellers; as otter_rl::ActorCritic with a mirror)
 //   propellers(): a in [-1, 1] -> n = a n_max (a >= 0) or -a n_min (a < 0) [rad/s] (§6)
 // A policy comes from a binary file (load_file, load_bytes) or from a header of C++ arrays that
 // otter_export generates (load_view); both give bit-identical results.
@@ -42,6 +46,11 @@ constexpr int kMaxHiddenLayers = 8;
 constexpr int kMaxWidth = 512;        // per hidden layer; act() keeps two such rows on the stack
 constexpr int kMaxNameLength = 63;    // config name (longer names are cut)
 constexpr int kMaxSourceLength = 255; // the checkpoint path recorded in the file (longer: cut)
+
+// The mirror S of x1 and x2 (the reflection about the dock's axis; otter::DockingEnv::mirror):
+// (S z)[i] = kMirrorSign[i] z[i] over x~, y~, e_psi, u, v, r, e_d, n, V_c, beta_c (no entry of
+// x1 or x2 is swapped); the two actions are swapped.
+constexpr float kMirrorSign[kMaxObsDim] = {1, -1, -1, 1, -1, -1, 1, 1, 1, -1};
 
 enum class Status : int {
   ok = 0,
@@ -115,6 +124,7 @@ struct PolicyView {
   std::uint32_t hidden[kMaxHiddenLayers] = {};
   Activation activation = Activation::tanh;
   bool norm_obs = false;        // false: the observation goes into the network as it is
+  bool mirror = false;          // mirror-equivariant actor (above); needs statistics symmetric under S
   double obs_clip = 0;          // normalised observations are clipped to +-obs_clip
   double norm_eps = 0;          // the epsilon under the square root (1e-8)
   const double* norm_mean = nullptr;  // obs_dim running means
@@ -168,6 +178,7 @@ class Policy {
   int hidden(int l) const { return static_cast<int>(d_.width[l + 1]); }  // l in [0, num_hidden)
   Activation activation() const { return d_.activation; }
   bool norm_obs() const { return d_.norm_obs; }
+  bool mirror() const { return d_.mirror; }
   bool measured_current() const { return d_.obs.measured_current; }
   double control_period_s() const { return d_.obs.control_period_s; }
   int max_steps() const { return static_cast<int>(d_.obs.max_steps); }
@@ -180,13 +191,15 @@ class Policy {
 
  private:
   Status install(const PolicyView& v, Error* err);
+  // The MLP on one normalised observation z (obs_dim floats): act_dim outputs into `out`.
+  void mlp(const float* z, float* out) const noexcept;
 
   struct Data {
     bool loaded = false;
     std::uint32_t obs_dim = 0, num_hidden = 0;
     std::uint32_t width[kMaxHiddenLayers + 2] = {};
     Activation activation = Activation::tanh;
-    bool norm_obs = false;
+    bool norm_obs = false, mirror = false;
     float clip = 0;
     float mean[kMaxObsDim] = {}, inv_std[kMaxObsDim] = {};  // float32, as LibTorch normalises
     const float* weight[kMaxHiddenLayers + 1] = {};

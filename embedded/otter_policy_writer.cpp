@@ -88,6 +88,7 @@ PolicyView PolicyData::view() const {
     v.hidden[l] = hidden[l];
   v.activation = activation;
   v.norm_obs = norm_obs;
+  v.mirror = mirror;
   v.obs_clip = obs_clip;
   v.norm_eps = norm_eps;
   v.norm_mean = norm_mean.empty() ? nullptr : norm_mean.data();
@@ -113,7 +114,7 @@ std::vector<unsigned char> encode_binary(const PolicyData& p) {
   w.u32(p.act_dim);
   w.u32(static_cast<std::uint32_t>(p.hidden.size()));
   w.u32(static_cast<std::uint32_t>(p.activation));
-  w.u32((p.norm_obs ? 1u : 0u) | (p.obs.measured_current ? 2u : 0u));
+  w.u32((p.norm_obs ? 1u : 0u) | (p.obs.measured_current ? 2u : 0u) | (p.mirror ? 4u : 0u));
   for (std::uint32_t h : p.hidden) w.u32(h);
   w.f64(p.obs_clip);
   w.f64(p.norm_eps);
@@ -177,6 +178,7 @@ std::string header_source(const PolicyData& p, const std::string& ns, const std:
   o += std::string("  v.activation = otter_policy::Activation::") +
        (p.activation == Activation::tanh ? "tanh" : "relu") + ";\n";
   o += std::string("  v.norm_obs = ") + (p.norm_obs ? "true" : "false") + ";\n";
+  if (p.mirror) o += "  v.mirror = true;\n";
   o += "  v.obs_clip = " + literal(p.obs_clip, false) + ";\n";
   o += "  v.norm_eps = " + literal(p.norm_eps, false) + ";\n";
   o += "  v.norm_mean = kNormMean;\n  v.norm_var = kNormVar;\n";

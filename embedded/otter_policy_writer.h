@@ -18,6 +18,7 @@ struct PolicyData {
   std::vector<std::uint32_t> hidden;
   Activation activation = Activation::tanh;
   bool norm_obs = false;
+  bool mirror = false;  // PolicyView::mirror
   double obs_clip = 0, norm_eps = 0;
   std::vector<double> norm_mean, norm_var;  // obs_dim each
   std::vector<std::vector<float>> weight, bias;  // hidden.size() + 1 layers

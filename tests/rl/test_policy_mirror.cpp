@@ -9,6 +9,7 @@
 
 #include "otter/docking_env.hpp"
 #include "otter_rl/eval_policy.hpp"
+#include "otter_policy_writer.h"
 #include "otter_rl/export_policy.hpp"
 #include "otter_rl/policy.hpp"
 #include "otter_rl/running_stats.hpp"
@@ -168,13 +169,29 @@ TEST(PolicyMirror, CheckpointKeepsTheMirrorAndRefusesABadOne) {
     EXPECT_NEAR(as[2 * k], a[2 * k + 1], 1e-5f);
     EXPECT_NEAR(as[2 * k + 1], a[2 * k], 1e-5f);
   }
-  // otter_policy's format cannot hold the second pass: export refuses it by name.
-  try {
-    export_policy(pol, "mem");
-    ADD_FAILURE() << "exported a mirror policy";
-  } catch (const CheckpointError& e) {
-    EXPECT_NE(std::string(e.what()).find("mirror"), std::string::npos) << e.what();
-  }
+  // Exported, the embedded library runs the same two passes (flag 4 of the binary format).
+  otter_policy::PolicyData data = export_policy(pol, "mem");
+  EXPECT_TRUE(data.mirror);
+  otter_policy::Policy emb;
+  otter_policy::Error err;
+  const auto bytes = otter_policy::encode_binary(data);
+  ASSERT_EQ(emb.load_bytes(bytes.data(), bytes.size(), &err, "mem"), otter_policy::Status::ok) << err.message;
+  EXPECT_TRUE(emb.mirror());
+  const auto probes = probe_observations(pol, 4000, 3);
+  EXPECT_LT(max_action_difference(pol, emb, probes.data(), 4000), 1e-5);
+  EXPECT_NE(otter_policy::header_source(data, "p", "p.h").find("v.mirror = true;"), std::string::npos);
+  // Without the mirror flag the same weights give other actions (the flag is what makes them equal).
+  otter_policy::PolicyData plain = data;
+  plain.mirror = false;
+  otter_policy::Policy emb_plain;
+  ASSERT_EQ(emb_plain.load_view(plain.view(), &err), otter_policy::Status::ok) << err.message;
+  EXPECT_GT(max_action_difference(pol, emb_plain, probes.data(), 4000), 1e-2);
+  // Statistics that are not symmetric cannot run mirrored: refused at load.
+  otter_policy::PolicyData asym = data;
+  asym.norm_mean[1] = 0.25;
+  otter_policy::Policy emb_asym;
+  EXPECT_EQ(emb_asym.load_view(asym.view(), &err), otter_policy::Status::bad_layout);
+  EXPECT_NE(std::string(err.message).find("mirror"), std::string::npos) << err.message;
 
   TensorDict bad = d;
   bad["meta.mirror.obs_index"] = torch::tensor(std::vector<std::int64_t>{0, 2, 1, 3, 4, 5, 6, 7, 8, 10}, torch::kInt64);

@@ -22,9 +22,6 @@ otter_policy::PolicyData export_policy(DeterministicPolicy& policy, const std::s
                           " actor ends in tanh, which otter_policy's format v1 cannot represent (it clips); only PPO "
                           "checkpoints can be exported");
   const NetSpec& spec = policy.spec();
-  if (spec.mirror)
-    throw CheckpointError("checkpoint '" + source + "': a mirror-equivariant actor (ppo.mirror), which otter_policy's "
-                          "format v1 cannot represent (it runs one pass of the MLP)");
   ActorCritic& model = policy.model();
   otter_policy::PolicyData d;
   d.obs_dim = static_cast<std::uint32_t>(spec.obs_dim);
@@ -80,6 +77,18 @@ otter_policy::PolicyData export_policy(DeterministicPolicy& policy, const std::s
                                           : "the sensor validity flags (obs.valid_flags = true)") +
                           ", which the embedded policy format (version " +
                           std::to_string(otter_policy::kFormatVersion) + ") does not carry");
+  if (spec.mirror) {
+    // The embedded library's S is that of x1 / x2 (otter_policy::kMirrorSign, actions swapped).
+    const Mirror& mi = *spec.mirror;
+    bool same = mi.act_index == std::vector<int>{1, 0} && mi.act_sign == std::vector<float>{1, 1};
+    for (int i = 0; i < spec.obs_dim; ++i)
+      same = same && mi.obs_index[static_cast<std::size_t>(i)] == i &&
+             mi.obs_sign[static_cast<std::size_t>(i)] == otter_policy::kMirrorSign[i];
+    if (!same)
+      throw CheckpointError("checkpoint '" + source + "': its mirror (meta.mirror.*) is not the reflection about the "
+                            "dock's axis that the embedded policy runs");
+    d.mirror = true;
+  }
   otter_policy::ObsConstants& c = d.obs;
   c.control_period_s = t.h;
   c.max_steps = static_cast<std::uint32_t>(t.max_steps);
