@@ -484,7 +484,7 @@ Status Policy::act(const float* obs, float* actions) const noexcept {
   const Data& d = d_;
   actions[0] = actions[1] = 0.0f;
   if (!d.loaded) return Status::not_loaded;
-  float z[kMaxObsDim];
+  float z[kMaxObsDim] = {};
   for (std::uint32_t i = 0; i < d.obs_dim; ++i) {
     float v = obs[i];
     if (!std::isfinite(v)) return Status::nonfinite_input;
@@ -496,11 +496,11 @@ Status Policy::act(const float* obs, float* actions) const noexcept {
     }
     z[i] = v;
   }
-  float mean[kActDim];
+  float mean[kActDim] = {};
   mlp(z, mean);
   if (d.mirror) {
     // ActorCritic::action_mean with a mirror: 0.5 * (f(z) + P f(S z)).
-    float sz[kMaxObsDim], m2[kActDim];
+    float sz[kMaxObsDim] = {}, m2[kActDim] = {};
     for (std::uint32_t i = 0; i < d.obs_dim; ++i) sz[i] = kMirrorSign[i] * z[i];
     mlp(sz, m2);
     const float m0 = mean[0];

@@ -302,7 +302,18 @@ PYBIND11_MODULE(_core, m) {
       .def("finished", &finished)
       .def("num_finished", [](const DockingEnv& e) { return e.finished().size(); })
       .def("final_states", &final_states)
-      .def("counters", &counters);
+      .def("counters", &counters)
+      .def("mirror", [](const DockingEnv& e) -> py::object {
+        std::string why;
+        const auto m = e.mirror(&why);
+        if (!m) return py::make_tuple(py::none(), why);
+        py::dict d;
+        d["obs_index"] = m->obs_index;
+        d["obs_sign"] = m->obs_sign;
+        d["act_index"] = m->act_index;
+        d["act_sign"] = m->act_sign;
+        return py::make_tuple(d, "");
+      });
 
   std::vector<std::string> terms, outcomes;
   for (int k = 0; k < otter::kNumRewardTerms; ++k) terms.emplace_back(otter::reward_term_name(k));

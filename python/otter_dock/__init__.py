@@ -236,6 +236,20 @@ class DockingVecEnv:
         """Bad input since the last reset: nonfinite_actions, clipped_actions, diverged."""
         return self._env.counters()
 
+    def mirror(self):
+        """The task's mirror symmetry (the reflection about the dock's axis), for trainers that
+        make their policies equivariant or augment their data with it (what ppo.mirror does):
+        dict of numpy arrays obs_index, obs_sign, act_index, act_sign with
+        mirrored_obs = obs[..., obs_index] * obs_sign (likewise actions), an involution. Raises
+        ValueError naming the config key when the config is not symmetric about that axis."""
+        m, why = self._env.mirror()
+        if m is None:
+            raise ValueError(why)
+        return {"obs_index": np.asarray(m["obs_index"], dtype=np.int64),
+                "obs_sign": np.asarray(m["obs_sign"], dtype=np.float32),
+                "act_index": np.asarray(m["act_index"], dtype=np.int64),
+                "act_sign": np.asarray(m["act_sign"], dtype=np.float32)}
+
     @property
     def unwrapped(self):
         return self

@@ -353,3 +353,19 @@ def test_evaluate_callable_errors():
         otter_dock.evaluate(boom, "thesis-7.1", config="case1")
     with pytest.raises(ValueError, match="stochastic"):
         otter_dock.evaluate(boom, "thesis-7.1", config="case1", stochastic=True)
+
+
+def test_mirror_of_the_task_and_its_refusal():
+    env = otter_dock.DockingVecEnv(config=CASE3, num_envs=8, seed=0)
+    m = env.mirror()
+    assert m["obs_index"].shape == (env._env.obs_dim,)
+    assert list(m["act_index"]) == [1, 0]
+    # an involution: mirroring twice gives the observation back
+    obs = env.reset(seed=1)[0]
+    twice = (obs[:, m["obs_index"]] * m["obs_sign"])[:, m["obs_index"]] * m["obs_sign"]
+    np.testing.assert_array_equal(twice, obs)
+    # y~ (row 1) is negated, x~ (row 0) kept
+    assert m["obs_sign"][0] == 1 and m["obs_sign"][1] == -1
+    asym = otter_dock.DockingVecEnv(config=CASE3, num_envs=8, seed=0, overrides={"world.y_d": 0.5})
+    with pytest.raises(ValueError, match="world.y_d"):
+        asym.mirror()
