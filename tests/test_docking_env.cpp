@@ -6,6 +6,8 @@
 #include <cstring>
 #include <limits>
 #include <map>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include "otter/docking_env.hpp"
@@ -632,25 +634,20 @@ TEST(DockingEnv, MirrorIsRefusedWhenTheConfigIsNotSymmetric) {
     EXPECT_FALSE(env.mirror(&why)) << key;
     EXPECT_NE(why.find(key), std::string::npos) << why;
   };
+  const std::pair<const char*, void (*)(TaskConfig&)> breaks[] = {
+      {"world.y_d", [](TaskConfig& c) { c.world.y_d = 0.5; }},
+      {"world.psi_d_deg", [](TaskConfig& c) { c.world.psi_d_deg = 90; }},
+      {"world.y_min", [](TaskConfig& c) { c.world.y_min = -4; }},
+      {"init.y0_min", [](TaskConfig& c) { c.init.y0_max = 3; }},
+      {"current.dir_min_deg", [](TaskConfig& c) { c.current.dir_min_deg = 100; }},
+      {"obs.current_dir_center_deg", [](TaskConfig& c) { c.obs.current_dir_center_deg = 170; }},
+  };
+  for (const auto& [key, change] : breaks) {
+    TaskConfig c = case3();
+    change(c);
+    refused(c, key);
+  }
   TaskConfig c = case3();
-  c.world.y_d = 0.5;
-  refused(c, "world.y_d");
-  c = case3();
-  c.world.psi_d_deg = 90;
-  refused(c, "world.psi_d_deg");
-  c = case3();
-  c.world.y_min = -4;
-  refused(c, "world.y_min");
-  c = case3();
-  c.init.y0_max = 3;
-  refused(c, "init.y0_min");
-  c = case3();
-  c.current.dir_min_deg = 100;
-  refused(c, "current.dir_min_deg");
-  c = case3();
-  c.obs.current_dir_center_deg = 170;
-  refused(c, "obs.current_dir_center_deg");
-  c = case3();
   c.current.enabled = false;
   c.current.dir_min_deg = 100;  // no current drawn: the range does not matter
   DockingEnv env(c, 1);
