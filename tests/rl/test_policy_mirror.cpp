@@ -5,9 +5,12 @@
 #include <ATen/CPUGeneratorImpl.h>
 
 #include <cmath>
+#include <fstream>
 #include <string>
 
 #include "otter/docking_env.hpp"
+#include "otter/eval.hpp"
+#include "otter_paths.hpp"  // OTTER_SOURCE_DIR
 #include "otter_rl/eval_policy.hpp"
 #include "otter_policy_writer.h"
 #include "otter_rl/export_policy.hpp"
@@ -254,4 +257,27 @@ TEST(PolicyMirror, TrainerTakesTheEnvsMirrorOrSaysWhyNot) {
   // Its checkpoint carries the mirror.
   const TensorDict d = tr.state_dict();
   EXPECT_TRUE(d.count("meta.mirror.obs_index"));
+}
+
+// The shipped mirror policy (models/case3_solid.pt, docs/training.md): it is mirrored, and under
+// its own config (the dock solid, collisions terminal) it docks table 7.2 as the README says.
+TEST(PolicyMirror, ShippedSolidDockPolicyDocksTable72) {
+  const std::string path = std::string(OTTER_SOURCE_DIR) + "/models/case3_solid.pt";
+  if (!std::ifstream(path).good()) GTEST_SKIP() << "models/case3_solid.pt is not in this tree";
+  auto policy = CheckpointPolicy::load(path);
+  ASSERT_TRUE(DeterministicPolicy::load(path).spec().mirror);
+  const RunConfig cfg = parse_run_config(policy->config_toml(), path);
+  ASSERT_EQ(cfg.task.dock.collision, CollisionMode::fail);
+  const eval::Suite suite = eval::make_suite("thesis-7.2", eval::SuiteOptions{}, cfg.task);
+  eval::RunOptions opt;
+  opt.keep_trajectories = false;
+  const eval::RunResult r = eval::run_suite(cfg.task, suite, *policy, opt);
+  int docked = 0, collided = 0;
+  for (const auto& e : r.episodes) {
+    docked += e.outcome == Outcome::docked;
+    collided += e.outcome == Outcome::collision;
+  }
+  EXPECT_EQ(r.episodes.size(), 46u);
+  EXPECT_GE(docked, 45);
+  EXPECT_LE(collided, 1);
 }
