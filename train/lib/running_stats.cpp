@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -90,7 +91,10 @@ void ObsNormalizer::normalize(const torch::Tensor& raw, torch::Tensor& out) cons
     return;
   }
   torch::sub_out(out, raw, mean_f_);
-  out.mul_(inv_std_f_).clamp_(-clip_, clip_);
+  // The bound as a float: a clip beyond float's range (a foreign checkpoint's meta.obs_clip) is no
+  // clip, where LibTorch would throw converting it for the float tensor.
+  const double c = std::min(clip_, static_cast<double>(std::numeric_limits<float>::max()));
+  out.mul_(inv_std_f_).clamp_(-c, c);
 }
 
 torch::Tensor ObsNormalizer::normalize(const torch::Tensor& raw) const {
