@@ -27,6 +27,7 @@ RunConfig config(int algo, int workers) {
   cfg.train.algo = algo == 0 ? "ddpg" : "td3";
   cfg.train.threads = workers;
   cfg.train.total_steps = 1'000'000'000;
+  resolve_envs(cfg);
   return cfg;
 }
 

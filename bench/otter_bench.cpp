@@ -105,7 +105,7 @@ void time_iterations(Learner& tr, int iterations, double steps_per_iteration, bo
 
 struct Options {
   std::vector<std::string> configs, sets;
-  int envs = 4096;
+  int envs = 0;  // 0: train.envs, or the learner's default
   int iterations = 3, warmup = 1;
   double env_seconds = 3.0;
   int threads = -1;      // learner workers (train.threads); -1 = the config's
@@ -195,7 +195,7 @@ int main(int argc, char** argv) {
                "also measure the machine's speed now: the AoS env and a fixed LibTorch GEMM, and the ratios to them");
   app.add_option("--config", o.configs, "TOML config file(s), merged in order (default: built-in defaults = case 3)");
   app.add_option("--set", o.sets, "override one key, TOML value syntax: --set ppo.epochs=2 (repeatable)");
-  app.add_option("--envs", o.envs, "envs for both measurements")->check(CLI::PositiveNumber);
+  app.add_option("--envs", o.envs, "envs for both measurements (default: train.envs, or the learner's: 4096 for ppo, 128 for ddpg and td3)")->check(CLI::PositiveNumber);
   app.add_option("--iterations", o.iterations, "timed training iterations")->check(CLI::PositiveNumber);
   app.add_option("--warmup", o.warmup, "training iterations run before timing")->check(CLI::NonNegativeNumber);
   app.add_option("--env-seconds", o.env_seconds, "time spent measuring the env step [s]")->check(CLI::PositiveNumber);
@@ -208,7 +208,8 @@ int main(int argc, char** argv) {
   try {
     if (!o.configs.empty()) cfg = load_run_config_files(o.configs);
     apply_overrides(cfg, o.sets);
-    cfg.train.envs = o.envs;
+    if (o.envs > 0) cfg.train.envs = o.envs;
+    resolve_envs(cfg);
     if (o.threads >= 0) cfg.train.threads = o.threads;
     validate(cfg);
   } catch (const std::exception& e) {
@@ -219,13 +220,13 @@ int main(int argc, char** argv) {
   try {
     const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
     const int env_threads = o.env_threads > 0 ? o.env_threads : cores;
-    std::fprintf(stderr, "otter_bench: task %s, %d envs, load average %s, %d cores\n", cfg.task.name.c_str(), o.envs,
+    std::fprintf(stderr, "otter_bench: task %s, %d envs, load average %s, %d cores\n", cfg.task.name.c_str(), cfg.train.envs,
                  loadavg().c_str(), cores);
 
     // 1. The env step alone, all cores (before the learner's thread settings are applied).
     std::fprintf(stderr, "env step: %d OpenMP threads, float, %.1f s\n", env_threads, o.env_seconds);
     double aos_sps = 0;
-    const double env_sps = measure_env(cfg, o.envs, env_threads, o.env_seconds, o.baseline ? &aos_sps : nullptr);
+    const double env_sps = measure_env(cfg, cfg.train.envs, env_threads, o.env_seconds, o.baseline ? &aos_sps : nullptr);
     std::printf("env_steps_per_second=%.0f\n", env_sps);
     if (o.baseline) std::printf("aos_env_steps_per_second=%.0f\n", aos_sps);
     std::fflush(stdout);

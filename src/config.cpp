@@ -193,12 +193,13 @@ void visit_learner(V&& v, C&... cs) {
   OTTER_F(ppo, mirror, any);
 
   OTTER_F(train, algo, algo);
-  OTTER_F(train, envs, at_least_1);
+  OTTER_F(train, envs, nonneg);
   OTTER_F(train, seed, seed);
   OTTER_F(train, threads, nonneg);
   OTTER_F(train, total_steps, nonneg);
   OTTER_F(train, minutes, nonneg);
   OTTER_F(train, checkpoint_every, at_least_1);
+  OTTER_F(train, keep_every, nonneg);
   OTTER_F(train, log_every, at_least_1);
   OTTER_F(train, init_from, any);
 
@@ -256,7 +257,7 @@ static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(RandomizeConfig) == 6 * 8, "update visit_task()");
 static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 96 + 80 + 192 + 64 + 48, "update visit_task()");
 static_assert(sizeof(PPOConfig) == 240, "update visit_learner()");
-static_assert(sizeof(TrainConfig) == 80 + 32, "update visit_learner()");
+static_assert(sizeof(TrainConfig) == 88 + 32, "update visit_learner()");
 static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");
 #endif
 
@@ -670,7 +671,7 @@ struct Checker {
     visit_learner(*this, c);
     // Every minibatch needs at least one sample of the train.envs x ppo.steps_per_env batch.
     order("ppo.minibatches", c.ppo.minibatches, Cmp::le, "train.envs * ppo.steps_per_env",
-          static_cast<double>(c.train.envs) * c.ppo.steps_per_env);
+          static_cast<double>(train_envs(c)) * c.ppo.steps_per_env);
     if (!c.train.init_from.empty() && c.train.algo != "ppo")
       fail("train.init_from", "a warm start is implemented for the ppo learner only (train.algo = " + quote(c.train.algo) + ")",
            "train.algo");
@@ -747,6 +748,10 @@ const std::vector<std::string>& learner_names() {
   static const std::vector<std::string> names{"ppo", "ddpg", "td3"};
   return names;
 }
+
+int default_envs(const std::string& algo) { return algo == "ppo" ? kPPOEnvs : kOffPolicyEnvs; }
+int train_envs(const RunConfig& cfg) { return cfg.train.envs > 0 ? cfg.train.envs : default_envs(cfg.train.algo); }
+void resolve_envs(RunConfig& cfg) { cfg.train.envs = train_envs(cfg); }
 
 const char* to_string(PropellerModel p) {
   switch (p) {

@@ -246,7 +246,7 @@ TEST(ShippedConfigs, PpoThesisHoldsTheThesisSettings) {
   EXPECT_EQ(c.ppo.epochs, 10);
   EXPECT_EQ(c.ppo.clip_coef, 0.2);
   // Minibatches of about 125 samples (thesis) for the default rollout.
-  const double size = double(c.train.envs) * c.ppo.steps_per_env / c.ppo.minibatches;
+  const double size = double(train_envs(c)) * c.ppo.steps_per_env / c.ppo.minibatches;
   EXPECT_GE(size, 100.0);
   EXPECT_LE(size, 150.0);
   // Not a task file.
@@ -382,7 +382,7 @@ TEST(Validation, EachRuleNamesItsKeyAndLine) {
       {"[ppo]\nactor_hidden = []", "ppo.actor_hidden"},
       {"[ppo]\ncritic_hidden = [64, 0]", "ppo.critic_hidden"},
       {"[ppo]\nactivation = \"sigmoid\"", "ppo.activation"},
-      {"[train]\nenvs = 0", "train.envs"},
+      {"[train]\nenvs = -1", "train.envs"},
       {"[train]\ntotal_steps = -1", "train.total_steps"},
       {"[train]\nminutes = -1", "train.minutes"},
       {"[train]\ncheckpoint_every = 0", "train.checkpoint_every"},
@@ -706,6 +706,29 @@ TEST(Learners, DdpgHasNoTd3OnlyKeys) {
   expect_contains(parse_error("[train]\nalgo = \"td3\"\n[td3]\nnoise = \"ou\"\n"), {"td3.noise", "\"gaussian\" or \"param\""});
   expect_contains(parse_error("[train]\nalgo = \"td3\"\n[td3]\nnoise_std_min = 0.5\nnoise_std_max = 0.1\n"),
                   {"td3.noise_std_min", "td3.noise_std_max"});
+}
+
+// train.envs = 0 (the default) is the learner's own number of envs; a number given wins.
+TEST(Learners, EnvsDefaultToTheLearnersOwn) {
+  RunConfig c;
+  EXPECT_EQ(c.train.envs, 0);
+  EXPECT_EQ(train_envs(c), kPPOEnvs);
+  for (const char* a : {"ddpg", "td3"}) {
+    c.train.algo = a;
+    EXPECT_EQ(train_envs(c), kOffPolicyEnvs) << a;
+  }
+  c.train.envs = 64;
+  EXPECT_EQ(train_envs(c), 64);
+  // A file that names only the learner: resolved to its default, which then round-trips as a number.
+  RunConfig td3 = parse_run_config("[train]\nalgo = \"td3\"\n");
+  EXPECT_EQ(td3.train.envs, 0);
+  resolve_envs(td3);
+  EXPECT_EQ(td3.train.envs, kOffPolicyEnvs);
+  EXPECT_EQ(parse_run_config(to_toml(td3)), td3);
+  EXPECT_NE(kPPOEnvs, kOffPolicyEnvs);
+  // PPO's minibatch check counts the resolved envs: 4096 x 64 samples hold 262144 minibatches, not one more.
+  EXPECT_NO_THROW(parse_run_config("[ppo]\nminibatches = 262144\n"));
+  expect_contains(parse_error("[ppo]\nminibatches = 262145\n"), {"ppo.minibatches", "train.envs * ppo.steps_per_env"});
 }
 
 TEST(Learners, ResolvedConfigHoldsOnlyTheActiveLearnerAndRoundTrips) {

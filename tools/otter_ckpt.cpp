@@ -101,8 +101,8 @@ int main(int argc, char** argv) {
         }
         // Exactly what --resume does: an env and a learner of the checkpoint's config, then the
         // load (layout, seed, optimiser, normalisers and the env snapshot with its value checks).
-        otter::DockingEnv env(cfg.task, cfg.train.envs, cfg.train.seed, 1);
-        env.set_env_index_offset(static_cast<std::uint64_t>(r) * static_cast<std::uint64_t>(cfg.train.envs));
+        otter::DockingEnv env(cfg.task, otter::train_envs(cfg), cfg.train.seed, 1);
+        env.set_env_index_offset(static_cast<std::uint64_t>(r) * static_cast<std::uint64_t>(otter::train_envs(cfg)));
         otter::rl::Trainer tr(cfg, env);
         if (!tr.load_state_dict(part, source))
           throw otter::rl::CheckpointError("checkpoint '" + source + "' has no env snapshot");

@@ -7,7 +7,8 @@
 //
 // A run directory holds config.toml (the resolved config), metrics.csv (one row per iteration,
 // see otter_rl::metrics_csv_header) and checkpoints/: latest.pt (every train.checkpoint_every
-// iterations, at the end and on SIGINT/SIGTERM) and iter_<N>.pt (every 10th of those, and the last).
+// iterations, at the end and on SIGINT/SIGTERM) and iter_<N>.pt (every train.keep_every
+// iterations, by default every 10th checkpoint, and the last).
 // Exit status: 0 finished or interrupted (checkpoint written), 1 bad usage/config, 2 non-finite
 // training (the last good checkpoint is kept), 3 other errors, 4 a distributed job failed (a rank
 // died, hung or diverged; the last checkpoint is kept).
@@ -276,23 +277,26 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
   const auto t_start = std::chrono::steady_clock::now();
   const std::int64_t step0 = tr.global_step();
   const int every = std::max(1, cfg.train.checkpoint_every);
-  std::int64_t last_saved = tr.iteration();
+  const int keep = cfg.train.keep_every > 0 ? cfg.train.keep_every : 10 * every;
+  std::int64_t last_saved = tr.iteration();  // the iteration latest.pt holds
   // iter_N.pt before latest.pt: a kill between the two then leaves latest.pt at the previous
   // checkpoint, and the resumed run writes iter_N.pt again (the other order lost iter_N.pt for
   // good: latest.pt was already past it). scripts/kill_test.sh checks both.
-  auto save = [&](bool permanent) {
-    const std::string bytes = checkpoint_bytes(tr, true);  // distributed: collective
-    if (!writer) {
-      last_saved = tr.iteration();
-      return;
-    }
-    if (permanent) {
+  auto save = [&](bool permanent, bool to_latest) {
+    // An off-policy iter_N.pt is the policy alone; only latest.pt needs the replay buffer.
+    const std::string bytes = to_latest || !off_policy ? checkpoint_bytes(tr, true) : std::string();  // distributed: collective
+    if (writer && permanent) {
       char name[32];
       std::snprintf(name, sizeof name, "iter_%06ld.pt", static_cast<long>(tr.iteration()));
       write_file_atomic((run_dir / "checkpoints" / name).string(), off_policy ? checkpoint_bytes(tr, false) : bytes);
     }
-    write_file_atomic(latest.string(), bytes);
+    if (!to_latest) return;
+    if (writer) write_file_atomic(latest.string(), bytes);
     last_saved = tr.iteration();
+  };
+  auto save_due = [&] {
+    const bool to_latest = tr.iteration() % every == 0, permanent = tr.iteration() % keep == 0;
+    if (to_latest || permanent) save(permanent, to_latest);
   };
   std::string stop_reason;
   bool interrupted = false;
@@ -321,7 +325,7 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
       return 2;
     }
     if (!writer) {
-      if (tr.iteration() % every == 0) save(tr.iteration() % (10 * every) == 0);
+      save_due();
       continue;
     }
     csv << metrics_csv_row(m) << '\n' << std::flush;
@@ -338,7 +342,7 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
     if (tty) std::fputs("\r\033[K", stderr);
     if (m.iteration % std::max(1, cfg.train.log_every) == 0)
       std::fprintf(stderr, "%s\n", iteration_line(m, frac, eta, off_policy).c_str());
-    if (tr.iteration() % every == 0) save(tr.iteration() % (10 * every) == 0);
+    save_due();
     if (tty) {
       const int width = 30, fill = static_cast<int>(frac * width);
       std::fprintf(stderr, "[%s%s] %5.1f%% %s steps, %s sps, ETA %s", std::string(fill, '#').c_str(),
@@ -347,7 +351,9 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
     }
   }
   if (tty) std::fputs("\r\033[K", stderr);
-  if (last_saved != tr.iteration() || tr.iteration() == 0 || interrupted || (!comm && g_signal)) save(true);
+  // The final policy is always kept as iter_N.pt too (what reproduce.sh ships of an off-policy run).
+  const bool latest_due = last_saved != tr.iteration() || tr.iteration() == 0 || interrupted || (!comm && g_signal);
+  if (latest_due || tr.iteration() % keep != 0) save(true, latest_due);
   } catch (const DistError& e) {
     if (tty) std::fputs("\n", stderr);
     std::fprintf(stderr, "otter_train: distributed job failed: %s\n  last checkpoint: %s (iteration %ld); restart the job with "
@@ -366,7 +372,7 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
 int main(int argc, char** argv) {
   CLI::App app{"Train an Otter docking controller with PPO, DDPG or TD3 (LibTorch, CPU)."};
   Options o;
-  app.add_option("--envs", o.envs, "number of parallel envs (default: train.envs = 4096)")->check(CLI::PositiveNumber);
+  app.add_option("--envs", o.envs, "number of parallel envs (default: train.envs; when 0 or unset, 4096 for ppo and 128 for ddpg and td3)")->check(CLI::PositiveNumber);
   app.add_option("--config", o.configs, "TOML config file (repeatable, merged in order), e.g. configs/case2.toml");
   app.add_option("--set", o.sets, "override one key, TOML value syntax: --set ppo.lr=1e-4 (repeatable)");
   app.add_option("--total-steps", o.total_steps, "stop after this many env steps (train.total_steps)")->check(CLI::PositiveNumber);
@@ -466,6 +472,7 @@ int main(int argc, char** argv) {
       if (!o.init_from.empty()) cfg.train.init_from = o.init_from;
       apply_overrides(cfg, o.sets);
       if (o.envs > 0) cfg.train.envs = o.envs;
+      resolve_envs(cfg);  // the learner's default when neither a file, --set nor --envs gave one
       if (o.seed >= 0) cfg.train.seed = static_cast<std::uint64_t>(o.seed);
       run_dir = o.run_dir.empty() ? fs::path("runs") / timestamp() : fs::path(o.run_dir);
       if (comm) run_dir = broadcast_bytes(*comm, run_dir.string(), 0, "run directory");  // rank 0's timestamp

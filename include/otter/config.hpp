@@ -281,12 +281,16 @@ struct PPOConfig {
 // [ddpg] and [td3]: the off-policy learners (train/include/otter_rl/offpolicy.hpp). One struct for
 // both; the [ddpg] table has the common keys only (DDPG has one critic, no target smoothing and
 // updates its actor every step), [td3] adds policy_delay, policy_noise and noise_clip. Defaults
-// are the project's, for thousands of envs on 2 cores (docs/training.md, "Off-policy learners");
+// are the project's for 2 cores, with train.envs = 0 meaning kOffPolicyEnvs = 128 envs, chosen by
+// held-out success against wall time (docs/training.md, "Off-policy learners");
 // configs/ddpg_thesis.toml is the thesis's DDPG.
 struct OffPolicyConfig {
   // Sizes measured on this 2-core VM (docs/training.md, "Off-policy learners"): TD3's update on
   // a batch of 4096 costs about 20 ms with [64, 64] networks, 52 ms with [128, 128], 167 ms with
-  // [256, 256] (2 workers, machine shared), so the networks are PPO's size, not FastTD3's.
+  // [256, 256] (2 workers, machine shared), so the networks are PPO's size, not FastTD3's. On
+  // case 1, 128 envs with batches of 256 (about 600 updates/s on one core) reached 95 % held-out
+  // success in 1.4 min; 512 envs x 1024 in 3.6 min, 4096 envs x 256 in 4.9 min, and FastTD3's
+  // 4096 x 4096 not in 12 min.
   std::vector<int> actor_hidden{64, 64};   // actor MLP hidden widths, output tanh
   std::vector<int> critic_hidden{64, 64};  // each Q network's hidden widths; input [obs, action]
   std::string activation = "relu";     // hidden activation, "tanh" or "relu"
@@ -295,14 +299,17 @@ struct OffPolicyConfig {
   double gamma = 0.99;                 // discount per time_base_s (as ppo.gamma)
   double time_base_s = 0.05;           // [s] 0: gamma per control step (the thesis)
   double tau = 0.05;                   // target networks: theta' <- tau theta + (1 - tau) theta' (PQL)
-  int batch_size = 4096;               // transitions per gradient update
-  // Replay capacity [transitions], split evenly over the envs: 244 steps per env at 4096 envs,
+  int batch_size = 256;                // transitions per gradient update
+  // Replay capacity [transitions], split evenly over the envs: 7812 steps per env at 128 envs,
   // 94 MB for the 10 observation components of case 3 (written into latest.pt).
   std::int64_t buffer_size = 1'000'000;
-  int n_step = 3;                      // n-step returns (cut at an episode's end and at the newest data)
-  int steps_per_iter = 64;             // vectorised env steps per iteration (log/checkpoint unit, as ppo's)
+  int n_step = 5;                      // n-step returns (cut at an episode's end and at the newest data)
+  // Vectorised env steps per iteration (the log and checkpoint unit, as ppo's rollout): 512 steps of
+  // 128 envs and their 1024 updates take about 2 s on one core, so that latest.pt (with the replay
+  // buffer) every train.checkpoint_every = 10 iterations costs about 5 % of the time; at 64 it cost 44 %.
+  int steps_per_iter = 512;
   int updates_per_step = 2;            // gradient updates (critic) per vectorised env step (FastTD3: 2)
-  std::int64_t learning_starts = 100'000;  // env steps (all envs) with random actions before updates
+  std::int64_t learning_starts = 20'000;  // env steps (all envs) with random actions before updates
   // Exploration: "gaussian": a + N(0, std_i^2), std_i of env i drawn from U[noise_std_min,
   // noise_std_max] at the start of each of its episodes (FastTD3); "param": adaptive parameter-space
   // noise (Plappert et al. 2018; the thesis): one perturbed copy of the actor, weights + N(0,
@@ -333,7 +340,11 @@ struct OffPolicyConfig {
 struct TrainConfig {
   // The learner: "ppo", "ddpg" or "td3". Only its own table ([ppo], [ddpg] or [td3]) may be set.
   std::string algo = "ppo";
-  int envs = 4096;                  // parallel envs (the batch is envs x ppo.steps_per_env)
+  // Parallel envs; 0 (the default): the learner's own, default_envs(algo): 4096 for ppo (its rollout
+  // batch is envs x ppo.steps_per_env), 128 for ddpg and td3 (on 2 cores their gradient updates,
+  // not the env steps, are the cost, and fewer envs learn faster in wall time: docs/training.md,
+  // "Off-policy learners"). otter_train writes the resolved number (resolve_envs) into its run.
+  int envs = 0;
   std::uint64_t seed = 1;           // seeds the env streams, the network init and every iteration's noise
   int threads = 0;                  // learner workers (0 = all cores); the env steps on one thread
   // Budgets: the run stops at the first limit reached; the learning-rate schedule spans the budget
@@ -343,6 +354,10 @@ struct TrainConfig {
   std::int64_t total_steps = 200'000'000;
   double minutes = 0.0;             // [min]
   int checkpoint_every = 10;        // iterations between checkpoints (latest.pt; every 10th also kept as iter_N.pt)
+  // Iterations between kept checkpoints iter_N.pt; 0: 10 x checkpoint_every. For learning curves
+  // of the off-policy learners, whose latest.pt holds the replay buffer (tens of MB, about a second
+  // to write) while their iter_N.pt holds the policy only.
+  int keep_every = 0;
   int log_every = 1;                // iterations between progress lines on stderr
   // Warm start (PPO): "" or a PPO checkpoint (a run's .pt or a shipped models/*.pt) whose actor,
   // critic, log_std and normaliser statistics start this run; the optimiser, the iteration count,
@@ -362,6 +377,15 @@ struct RunConfig {
 
 // The learners train.algo may name, in the order of messages.
 const std::vector<std::string>& learner_names();
+
+// train.envs when it is 0: kPPOEnvs for "ppo", kOffPolicyEnvs for "ddpg" and "td3".
+inline constexpr int kPPOEnvs = 4096;
+inline constexpr int kOffPolicyEnvs = 128;
+int default_envs(const std::string& algo);
+// The parallel envs of a run: cfg.train.envs, or default_envs(cfg.train.algo) when it is 0.
+int train_envs(const RunConfig& cfg);
+// cfg.train.envs = train_envs(cfg): the number itself, as a run records it.
+void resolve_envs(RunConfig& cfg);
 
 // Error raised for any bad configuration; what() names the key (dotted, e.g. "reward.C_ed") and,
 // where known, the source and line.

@@ -6,6 +6,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -47,6 +48,51 @@ using otter::test_util::slurp;
 
 
 }  // namespace
+
+// Without --envs, a run records its learner's own number of envs (train.envs = 0 resolved).
+TEST(OtterTrainCli, EnvsDefaultToTheLearnersOwn) {
+  ASSERT_TRUE(fs::exists(kExe)) << kExe;
+  const fs::path dir = fresh_dir("envs_default"), log = dir.string() + ".log";
+  // One iteration of 128 envs x 64 steps, all before learning_starts: no gradient update.
+  ASSERT_EQ(run({"--config", std::string(OTTER_SOURCE_DIR) + "/configs/case1.toml", "--algo", "td3", "--total-steps", "8192",
+                 "--set", "td3.steps_per_iter=64", "--threads", "1", "--run-dir", dir.string()},
+                log),
+            0)
+      << slurp(log);
+  const RunConfig cfg = load_run_config((dir / "config.toml").string());
+  EXPECT_EQ(cfg.train.envs, otter::kOffPolicyEnvs);
+  EXPECT_EQ(csv_rows(dir / "metrics.csv"), 1);
+  EXPECT_NE(slurp(log).find("128 envs"), std::string::npos) << slurp(log);
+}
+
+// train.keep_every sets the kept iter_N.pt apart from latest.pt; the last iteration is always kept.
+TEST(OtterTrainCli, KeptCheckpointsFollowKeepEvery) {
+  ASSERT_TRUE(fs::exists(kExe)) << kExe;
+  const fs::path dir = fresh_dir("keep_every"), log = dir.string() + ".log";
+  // 5 iterations of 64 envs x 64 steps; latest.pt at 4 and 5, iter_N.pt at 2, 4 and 5.
+  ASSERT_EQ(run({"--envs", "64", "--total-steps", "20480", "--threads", "1", "--run-dir", dir.string(), "--set",
+                 "train.checkpoint_every=4", "--set", "train.keep_every=2"},
+                log),
+            0)
+      << slurp(log);
+  std::vector<std::string> kept;
+  for (const auto& e : fs::directory_iterator(dir / "checkpoints")) kept.push_back(e.path().filename().string());
+  std::sort(kept.begin(), kept.end());
+  EXPECT_EQ(kept, (std::vector<std::string>{"iter_000002.pt", "iter_000004.pt", "iter_000005.pt", "latest.pt"}));
+  EXPECT_EQ(tensor_int(load_tensors((dir / "checkpoints" / "iter_000002.pt").string()).at("progress.iteration")), 2);
+  EXPECT_EQ(tensor_int(load_tensors((dir / "checkpoints" / "latest.pt").string()).at("progress.iteration")), 5);
+  // The default: every 10th checkpoint (and the last).
+  const fs::path d2 = fresh_dir("keep_default");
+  ASSERT_EQ(run({"--envs", "64", "--total-steps", "20480", "--threads", "1", "--run-dir", d2.string(), "--set",
+                 "train.checkpoint_every=1"},
+                log),
+            0)
+      << slurp(log);
+  kept.clear();
+  for (const auto& e : fs::directory_iterator(d2 / "checkpoints")) kept.push_back(e.path().filename().string());
+  std::sort(kept.begin(), kept.end());
+  EXPECT_EQ(kept, (std::vector<std::string>{"iter_000005.pt", "latest.pt"}));
+}
 
 TEST(OtterTrainCli, RunDirLayoutAndResume) {
   ASSERT_TRUE(fs::exists(kExe)) << kExe;
