@@ -319,7 +319,8 @@ if(OTTER_BUILD_TESTS)
     set_tests_properties(python.otter_dock PROPERTIES TIMEOUT 900
                          ENVIRONMENT "PYTHONPATH=${CMAKE_BINARY_DIR}/python;OTTER_BUILD_DIR=${CMAKE_BINARY_DIR}")
   endif()
-  # The results tools (tools/seed_table.py: the per-seed records and the shipping choice) and a
+  # The results tools (tools/seed_table.py: the per-seed records and the shipping choice;
+  # tools/plot_training.py: the learner comparison table) and a
   # smoke run of scripts/reproduce.sh (SMOKE_STEPS: the recipe with a tiny budget), pytest.
   if(EXISTS /usr/bin/python3)
     add_test(NAME tools.results COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider

@@ -6,6 +6,11 @@ those checkpoints with its Wilson 95 % interval, at the wall time and step count
 
 usage: /usr/bin/python3 tools/plot_training.py --out curve.png RUN_DIR[=LABEL] [RUN_DIR[=LABEL] ...]
        /usr/bin/python3 tools/plot_training.py --table RUN_DIR[=LABEL] ...   (markdown summary)
+       /usr/bin/python3 tools/plot_training.py --table --learners --suite thesis-7.1 RUN_DIR=LABEL ...
+           (one row per run with its final policy's RUN_DIR/eval_<suite> and eval_random results;
+           tools/compare_learners.sh)
+--group colours the runs by the first word of their labels (e.g. "td3 s1", "td3 s2": one colour
+for td3) and names each group once in the legend.
 
 Note: the training success rate counts the episodes that happened to end within an iteration, a
 sample biased towards short (successful) episodes; judge policies with otter_eval.
@@ -18,10 +23,6 @@ import os
 import re
 import statistics
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 
 
 def read(run_dir):
@@ -70,6 +71,52 @@ def table(specs):
               f"{at(1)}, {at(2)}, {at(4)}, {end} % | {first_s} |")
 
 
+def first_at(ev, level):
+    """(wall_s, env steps) of the first evaluated checkpoint at or above level, or None."""
+    e = next((e for e in ev if e[3] >= level), None)
+    return (e[1], e[2]) if e else None
+
+
+def learners_table(specs, suite):
+    """One row per run: training, held-out success over time, its final policy's evaluations."""
+    def load(run, name):
+        try:
+            with open(os.path.join(run, f"eval_{name}", "summary.json")) as f:
+                return json.load(f)
+        except FileNotFoundError:
+            return None
+
+    def med(j, k, fmt):
+        v = (j or {}).get(k) or {}
+        return fmt.format(v["median"]) if v.get("median") is not None else "-"
+
+    print(f"| run | env steps | gradient updates | held-out success at 1, 2, 4 min, end | first >= 95 % | "
+          f"{suite} | random (1000) | peak abs(u), median episode [m/s] | mean abs(dn/dt), median episode [rad/s²] |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for spec in specs:
+        run, _, label = spec.partition("=")
+        label = label or os.path.basename(run.rstrip("/"))
+        with open(os.path.join(run, "metrics.csv")) as f:
+            rows = list(csv.DictReader(f))
+        steps = int(rows[-1]["global_step"]) if rows else 0
+        # Off-policy rows report the updates of their iteration in `minibatches` (PPO: minibatch steps).
+        updates = sum(int(float(r["minibatches"] or 0)) for r in rows)
+        ev = read_evals(run)
+
+        def at(minutes):
+            done = [e for e in ev if e[1] <= 60 * minutes]
+            return f"{100 * done[-1][3]:.0f}" if done else "-"
+
+        f95 = first_at(ev, 0.95)
+        f95 = f"{f95[0] / 60:.1f} min, {f95[1] / 1e6:.1f} M steps" if f95 else "not reached"
+        end = f"{100 * ev[-1][3]:.0f}" if ev else "-"
+        th, rnd = load(run, suite), load(run, "random")
+        th_s = f"{th['outcomes']['docked']}/{th['episodes']}" if th else "-"
+        rnd_s = f"{rnd['outcomes']['docked']}" if rnd else "-"
+        print(f"| {label} | {steps / 1e6:.1f} M | {updates} | {at(1)}, {at(2)}, {at(4)}, {end} % | {f95} | {th_s} | "
+              f"{rnd_s} | {med(rnd, 'max_abs_u', '{:.2f}')} | {med(rnd, 'mean_abs_dn_dt', '{:.0f}')} |")
+
+
 def smooth(v, k=5):
     out = []
     for i in range(len(v)):
@@ -82,22 +129,36 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--out")
     ap.add_argument("--table", action="store_true", help="print a markdown summary instead of plotting")
+    ap.add_argument("--learners", action="store_true", help="with --table: the learner comparison's table")
+    ap.add_argument("--suite", default="thesis-7.1", help="with --learners: the thesis suite evaluated")
+    ap.add_argument("--group", action="store_true", help="one colour per first word of the labels")
+    ap.add_argument("--episodes", type=int, default=1000, help="random episodes per checkpoint (axis label)")
     ap.add_argument("runs", nargs="+")
     a = ap.parse_args()
     if a.table:
-        table(a.runs)
+        learners_table(a.runs, a.suite) if a.learners else table(a.runs)
         return
     if not a.out:
         ap.error("--out is required unless --table")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
     evals = {spec: read_evals(spec.partition("=")[0]) for spec in a.runs}
     with_evals = any(evals.values())
     nrows = 3 if with_evals else 2
     fig, axes = plt.subplots(nrows, 2, figsize=(11, 3.5 * nrows), sharey="row")
+    groups = {}
     for k, spec in enumerate(a.runs):
         run, _, label = spec.partition("=")
         t, steps, succ, ret = read(run)
         label = label or os.path.basename(run.rstrip("/"))
         color = f"C{k}"
+        if a.group:
+            g = label.split()[0]
+            seen = g in groups
+            color = groups.setdefault(g, f"C{len(groups)}")
+            label = None if seen else g
         minutes = [x / 60 for x in t]
         msteps = [x / 1e6 for x in steps]
         r0 = 1 if with_evals else 0
@@ -115,7 +176,7 @@ def main():
                                 label=label, color=color)
     r0 = 1 if with_evals else 0
     if with_evals:
-        axes[0][0].set_ylabel("held-out success [%]\n(1000 random episodes)")
+        axes[0][0].set_ylabel(f"held-out success [%]\n({a.episodes} random episodes)")
     axes[r0][0].set_ylabel("training success [%]")
     axes[r0 + 1][0].set_ylabel("mean episode return")
     axes[-1][0].set_xlabel("wall time [min]")
