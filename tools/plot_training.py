@@ -48,33 +48,40 @@ def read_evals(run_dir):
     return sorted(out)
 
 
-def table(specs):
-    print("| run | iterations | env steps | median steps/s | held-out success at 1, 2, 4 min, end | first >= 90 % |")
-    print("|---|---|---|---|---|---|")
-    for spec in specs:
-        run, _, label = spec.partition("=")
-        label = label or os.path.basename(run.rstrip("/"))
-        with open(os.path.join(run, "metrics.csv")) as f:
-            rows = list(csv.DictReader(f))
-        sps = statistics.median(float(r["sps"]) for r in rows) if rows else float("nan")
-        ev = read_evals(run)
+def load_run(spec):
+    """(run dir, label, metrics.csv rows, evaluated checkpoints) of RUN_DIR[=LABEL]."""
+    run, _, label = spec.partition("=")
+    with open(os.path.join(run, "metrics.csv")) as f:
+        rows = list(csv.DictReader(f))
+    return run, label or os.path.basename(run.rstrip("/")), rows, read_evals(run)
 
-        def at(minutes):
-            done = [e for e in ev if e[1] <= 60 * minutes]
-            return f"{100 * done[-1][3]:.1f}" if done else "-"
 
-        first = next((e for e in ev if e[3] >= 0.9), None)
-        first_s = f"{first[1] / 60:.1f} min, {first[2] / 1e6:.0f} M steps" if first else "not reached"
-        end = f"{100 * ev[-1][3]:.1f}" if ev else "-"
-        steps = int(rows[-1]["global_step"]) if rows else 0
-        print(f"| {label} | {len(rows)} | {steps / 1e6:.1f} M | {sps / 1e3:.0f} k | "
-              f"{at(1)}, {at(2)}, {at(4)}, {end} % | {first_s} |")
+def success_over_time(ev, digits):
+    """Held-out success of the last checkpoint evaluated by 1, 2 and 4 minutes, and of the last."""
+    def at(minutes):
+        done = [e for e in ev if e[1] <= 60 * minutes]
+        return f"{100 * done[-1][3]:.{digits}f}" if done else "-"
+
+    end = f"{100 * ev[-1][3]:.{digits}f}" if ev else "-"
+    return f"{at(1)}, {at(2)}, {at(4)}, {end} %"
 
 
 def first_at(ev, level):
     """(wall_s, env steps) of the first evaluated checkpoint at or above level, or None."""
     e = next((e for e in ev if e[3] >= level), None)
     return (e[1], e[2]) if e else None
+
+
+def table(specs):
+    print("| run | iterations | env steps | median steps/s | held-out success at 1, 2, 4 min, end | first >= 90 % |")
+    print("|---|---|---|---|---|---|")
+    for spec in specs:
+        _, label, rows, ev = load_run(spec)
+        sps = statistics.median(float(r["sps"]) for r in rows) if rows else float("nan")
+        first = first_at(ev, 0.9)
+        first_s = f"{first[0] / 60:.1f} min, {first[1] / 1e6:.0f} M steps" if first else "not reached"
+        steps = int(rows[-1]["global_step"]) if rows else 0
+        print(f"| {label} | {len(rows)} | {steps / 1e6:.1f} M | {sps / 1e3:.0f} k | {success_over_time(ev, 1)} | {first_s} |")
 
 
 def learners_table(specs, suite):
@@ -94,26 +101,16 @@ def learners_table(specs, suite):
           f"{suite} | random (1000) | peak abs(u), median episode [m/s] | mean abs(dn/dt), median episode [rad/s²] |")
     print("|---|---|---|---|---|---|---|---|---|")
     for spec in specs:
-        run, _, label = spec.partition("=")
-        label = label or os.path.basename(run.rstrip("/"))
-        with open(os.path.join(run, "metrics.csv")) as f:
-            rows = list(csv.DictReader(f))
+        run, label, rows, ev = load_run(spec)
         steps = int(rows[-1]["global_step"]) if rows else 0
         # Off-policy rows report the updates of their iteration in `minibatches` (PPO: minibatch steps).
         updates = sum(int(float(r["minibatches"] or 0)) for r in rows)
-        ev = read_evals(run)
-
-        def at(minutes):
-            done = [e for e in ev if e[1] <= 60 * minutes]
-            return f"{100 * done[-1][3]:.0f}" if done else "-"
-
         f95 = first_at(ev, 0.95)
         f95 = f"{f95[0] / 60:.1f} min, {f95[1] / 1e6:.1f} M steps" if f95 else "not reached"
-        end = f"{100 * ev[-1][3]:.0f}" if ev else "-"
         th, rnd = load(run, suite), load(run, "random")
         th_s = f"{th['outcomes']['docked']}/{th['episodes']}" if th else "-"
         rnd_s = f"{rnd['outcomes']['docked']}" if rnd else "-"
-        print(f"| {label} | {steps / 1e6:.1f} M | {updates} | {at(1)}, {at(2)}, {at(4)}, {end} % | {f95} | {th_s} | "
+        print(f"| {label} | {steps / 1e6:.1f} M | {updates} | {success_over_time(ev, 0)} | {f95} | {th_s} | "
               f"{rnd_s} | {med(rnd, 'max_abs_u', '{:.2f}')} | {med(rnd, 'mean_abs_dn_dt', '{:.0f}')} |")
 
 
