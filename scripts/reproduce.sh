@@ -3,7 +3,7 @@
 # rows of the README's results tables (docs/training.md explains the recipes).
 #
 #   bash scripts/reproduce.sh POLICY [SEED ...]       (default seeds: 1 2 3 4 5)
-#   POLICY: case1 | case2 | case3_dvl | case3_unknown
+#   POLICY: case1 | case2 | case3_dvl | case3_unknown | case1_td3 | case1_ddpg
 #
 # Per seed: otter_train with the recipe into $OUT/POLICY/seed_S (skipped when that run already
 # finished; an interrupted run with a checkpoint is resumed bit for bit), then deterministic
@@ -16,8 +16,9 @@
 # worst success over the recorded seeds with Wilson intervals.
 # SHIP=best copies to models/POLICY.pt the final checkpoint of the recorded seed that docks the
 # most validation episodes (ties: the lower seed; kept if it is the shipped one); SHIP=S: seed S.
+# The off-policy policies ship their final iter_N.pt (the policy; latest.pt adds the replay buffer).
 # Environment: OUT (default runs/reproduce), BUILD_DIR (default build), THREADS (learner
-# workers, default 2: the recipe's; another count trains other bits), RECORD (default
+# workers, default the recipe's: 2 for PPO, 1 for DDPG and TD3; another count trains other bits), RECORD (default
 # results/seeds; empty: do not record), SMOKE_STEPS (a smoke run of the whole script, as CI does:
 # the recipe with this step budget instead of its own; nothing is recorded or shipped).
 set -euo pipefail
@@ -31,7 +32,6 @@ seeds=("$@")
 [[ ${#seeds[@]} -gt 0 ]] || seeds=(1 2 3 4 5)
 build="${BUILD_DIR:-build}"
 out="${OUT:-runs/reproduce}"
-threads="${THREADS:-2}"
 record="${RECORD-results/seeds}"
 smoke="${SMOKE_STEPS:-}"
 if [[ -n "$smoke" ]]; then
@@ -46,8 +46,14 @@ case "$policy" in
   case2)         recipe=(--config configs/case2.toml --total-steps 200000000);         suites=(thesis-case2 random) ;;
   case3_dvl)     recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005);     suites=(thesis-7.2 current-grid random) ;;
   case3_unknown) recipe=(--config configs/case3_unknown.toml --total-steps 200000000 --set ppo.ent_coef=0.005); suites=(thesis-7.2 current-grid random) ;;
-  *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown)" >&2; exit 2 ;;
+  case1_td3)     recipe=(--config configs/case1.toml --algo td3 --total-steps 20000000);  suites=(thesis-7.1 random) ;;
+  case1_ddpg)    recipe=(--config configs/case1.toml --algo ddpg --total-steps 20000000); suites=(thesis-7.1 random) ;;
+  *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown, case1_td3, case1_ddpg)" >&2; exit 2 ;;
 esac
+off_policy=0
+[[ "${recipe[*]}" == *"--algo td3"* || "${recipe[*]}" == *"--algo ddpg"* ]] && off_policy=1
+# One learner worker for the off-policy recipes: their updates of 256 samples gain nothing from a second.
+threads="${THREADS:-$((off_policy ? 1 : 2))}"
 if [[ -n "$smoke" ]]; then  # the recipe's own budget replaced
   for i in "${!recipe[@]}"; do [[ "${recipe[$i]}" == --total-steps ]] && recipe[$((i + 1))]="$smoke"; done
   echo "== smoke run: $policy with ${recipe[*]} (not a policy; nothing recorded or shipped)"
@@ -75,9 +81,13 @@ for s in "${seeds[@]}"; do
     [[ -d "$dir" ]] && rm -rf "$dir"  # started but no checkpoint yet: start again from scratch
     mkdir -p "$(dirname "$dir")"
     echo "== $policy seed $s: otter_train ${recipe[*]} --seed $s --threads $threads"
-    # checkpoint_every=2 only keeps more checkpoints for the learning curve (same training bits).
+    # checkpoint_every=2 only keeps more checkpoints for the learning curve (same training bits);
+    # the off-policy learners keep an iter_N.pt every 10 iterations instead (keep_every), their
+    # latest.pt, which holds the replay buffer, staying at its default of every 10 too.
+    keep=(--set train.checkpoint_every=2)
+    ((off_policy)) && keep=(--set train.keep_every=10)
     "$build/otter_train" "${recipe[@]}" --seed "$s" --threads "$threads" --run-dir "$dir" \
-      --set train.checkpoint_every=2 2>"$dir.log"
+      "${keep[@]}" 2>"$dir.log"
     mv "$dir.log" "$dir/train.log"
     tail -1 "$dir/train.log"
   fi
@@ -124,7 +134,9 @@ if [[ "$ship" == best ]]; then
 fi
 if [[ -n "$ship" ]]; then
   ck="$out/$policy/seed_$ship/checkpoints/latest.pt"
-  if [[ -f "$ck" ]]; then
+  # The final iter_N.pt of an off-policy run: latest.pt's policy without its replay buffer.
+  ((off_policy)) && ck="$(ls "$out/$policy/seed_$ship"/checkpoints/iter_*.pt 2>/dev/null | tail -1)"
+  if [[ -n "$ck" && -f "$ck" ]]; then
     cp "$ck" "models/$policy.pt"
     echo "shipped models/$policy.pt (seed $ship)"
   elif [[ -n "$record" && -f "$record/$policy/seed_$ship/SOURCE" ]] && grep -q "^models/$policy.pt" "$record/$policy/seed_$ship/SOURCE"; then

@@ -63,3 +63,21 @@ def test_smoke_run_refuses_bad_budgets_and_shipping(tmp_path):
     p = reproduce(tmp_path, "case1", "1", SMOKE_STEPS="1000", SHIP="best")
     assert p.returncode == 2 and "ships nothing" in p.stderr
     assert not (tmp_path / "out").exists()
+
+
+@needs_build
+def test_off_policy_recipe_smoke_run(tmp_path):
+    # An off-policy recipe: its learner, the learner's own envs, checkpoints every 10 iterations
+    # (latest.pt holds the replay buffer), every evaluation of its final checkpoint.
+    p = reproduce(tmp_path, "case1_td3", "3", SMOKE_STEPS="24576")
+    assert p.returncode == 0, p.stdout + p.stderr
+    run = tmp_path / "out" / "case1_td3" / "seed_3"
+    cfg = (run / "config.toml").read_text()
+    for line in ('algo = "td3"', "envs = 128", "checkpoint_every = 10", "keep_every = 10", "total_steps = 24576",
+                 "seed = 3"):
+        assert line in cfg, line
+    assert "[td3]" in cfg and "[ppo]" not in cfg
+    for suite in ("thesis-7.1", "random", "random-fresh", "validation"):
+        s = json.loads((run / "eval" / suite / "summary.json").read_text())
+        assert s["episodes"] == {"thesis-7.1": 5, "random": 1000, "random-fresh": 1000, "validation": 10000}[suite], suite
+    assert "| case1_td3 | thesis-7.1 | 1 |" in p.stdout
