@@ -173,7 +173,7 @@ TEST(Archive, WhatOutputArchiveWritesReadsBackAsLibTorchReadsIt) {
 
 TEST(Archive, TheShippedPoliciesReadAsLibTorchReadsThem) {
   configure_threads(1);
-  for (const char* m : {"case1.pt", "case2.pt", "case3_dvl.pt", "case3_unknown.pt", "case3_solid.pt"}) {
+  for (const char* m : {"case1.pt", "case2.pt", "case3_dvl.pt", "case3_unknown.pt", "case3_solid.pt", "case1_td3.pt", "case1_ddpg.pt"}) {
     const std::string path = std::string(OTTER_SOURCE_DIR) + "/models/" + m;
     std::ifstream in(path, std::ios::binary);
     ASSERT_TRUE(in) << path;

@@ -6,7 +6,10 @@
 #include <ATen/CPUGeneratorImpl.h>
 
 #include <filesystem>
+#include <fstream>
+#include <string>
 
+#include "otter/eval.hpp"
 #include "otter/rng.hpp"
 #include "otter_rl/eval_policy.hpp"
 #include "otter_rl/export_policy.hpp"
@@ -257,4 +260,36 @@ TEST(Td3, OtterTrainAndOtterEvalEndToEnd) {
   EXPECT_EQ(r.status, 1) << r.output;
   EXPECT_NE(r.output.find("ppo.lr"), std::string::npos) << r.output;
   fs::remove_all(dir);
+}
+
+// The shipped off-policy policies (models/case1_td3.pt, models/case1_ddpg.pt; docs/training.md):
+// under their own config they dock table 7.1 and at least 95 % of the random suite (issue #12).
+TEST(Td3, TheShippedCase1PoliciesDockTable71AndTheRandomSuite) {
+  configure_threads(1);
+  for (const char* name : {"case1_td3", "case1_ddpg"}) {
+    const std::string path = std::string(OTTER_SOURCE_DIR) + "/models/" + name + ".pt";
+    if (!std::ifstream(path).good()) {
+      ADD_FAILURE() << path << " is not in this tree";
+      continue;
+    }
+    auto policy = CheckpointPolicy::load(path);
+    EXPECT_EQ(DeterministicPolicy::load(path).algo(), std::string(name).substr(6)) << name;
+    const RunConfig cfg = parse_run_config(policy->config_toml(), path);
+    for (const char* suite_name : {"thesis-7.1", "random"}) {
+      const eval::Suite suite = eval::make_suite(suite_name, eval::SuiteOptions{}, cfg.task);
+      eval::RunOptions opt;
+      opt.keep_trajectories = false;
+      const eval::RunResult r = eval::run_suite(cfg.task, suite, *policy, opt);
+      int docked = 0;
+      for (const auto& e : r.episodes) docked += e.outcome == Outcome::docked;
+      const int n = static_cast<int>(r.episodes.size());
+      if (std::string(suite_name) == "thesis-7.1") {
+        EXPECT_EQ(n, 5) << name;
+        EXPECT_EQ(docked, 5) << name;
+      } else {
+        EXPECT_EQ(n, 1000) << name;
+        EXPECT_GE(docked, 950) << name;
+      }
+    }
+  }
 }
