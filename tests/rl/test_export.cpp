@@ -40,12 +40,15 @@ constexpr double kTolerance = 1e-5;
 
 fs::path temp_dir(const std::string& name) { return otter::test_util::fresh_temp_dir("otter_export", name); }
 
-std::vector<fs::path> shipped_models() {
+// The shipped models of PPO (ppo = true), which export, or of the other learners, whose actors end
+// in tanh and are refused (Export.ShippedOffPolicyModelsAreRefusedNamingTheLearner).
+std::vector<fs::path> shipped_models(bool ppo = true) {
   std::vector<fs::path> m;
   const fs::path dir = fs::path(OTTER_SOURCE_DIR) / "models";
   if (fs::is_directory(dir))
     for (const auto& e : fs::directory_iterator(dir))
-      if (e.path().extension() == ".pt") m.push_back(e.path());
+      if (e.path().extension() == ".pt" && (DeterministicPolicy::load(e.path().string()).algo() == "ppo") == ppo)
+        m.push_back(e.path());
   std::sort(m.begin(), m.end());
   return m;
 }
@@ -152,6 +155,23 @@ TEST(Export, ActionsEqualLibTorchsActorOnEveryCheckpoint) {
       const auto o = torch::from_blob(const_cast<float*>(probes.data()), {8000, ref.obs_dim()}, torch::kFloat32);
       const double clip = ref.obs_normalizer().clip();
       EXPECT_GT(ref.obs_normalizer().normalize(o).abs().ge(clip).sum().item<std::int64_t>(), 1000);
+    }
+  }
+}
+
+TEST(Export, ShippedOffPolicyModelsAreRefusedNamingTheLearner) {
+  configure_threads(1);
+  const auto models = shipped_models(false);
+  if (models.empty()) GTEST_SKIP() << "no off-policy model in models/";
+  for (const auto& m : models) {
+    try {
+      export_policy(m.string());
+      ADD_FAILURE() << m << ": the export of an off-policy actor should be refused";
+    } catch (const CheckpointError& e) {
+      const std::string what = e.what();
+      EXPECT_NE(what.find(m.string()), std::string::npos) << what;
+      EXPECT_NE(what.find("tanh"), std::string::npos) << what;
+      EXPECT_NE(what.find(DeterministicPolicy::load(m.string()).algo()), std::string::npos) << what;
     }
   }
 }
