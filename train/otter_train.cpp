@@ -464,6 +464,7 @@ int main(int argc, char** argv) {
       } else {
         cfg = parse_run_config(checkpoint_config_toml(resume_from), resume_from);
       }
+      resolve_envs(cfg);  // a checkpoint written by another trainer may leave train.envs = 0 (the learner's own)
       if (o.envs > 0 && o.envs != cfg.train.envs)
         throw ConfigError("--envs " + std::to_string(o.envs) + " differs from the run's train.envs = " + std::to_string(cfg.train.envs));
     } else {
