@@ -288,7 +288,7 @@ struct OffPolicyConfig {
   // Sizes measured on this 2-core VM (docs/training.md, "Off-policy learners"): TD3's update on
   // a batch of 4096 costs about 20 ms with [64, 64] networks, 52 ms with [128, 128], 167 ms with
   // [256, 256] (2 workers, machine shared), so the networks are PPO's size, not FastTD3's. On
-  // case 1, 128 envs with batches of 256 (about 600 updates/s on one core) reached 95 % held-out
+  // case 1, 128 envs with batches of 256 (about 530 updates/s on one core) reached 95 % held-out
   // success in 1.4 min; 512 envs x 1024 in 3.6 min, 4096 envs x 256 in 4.9 min, and FastTD3's
   // 4096 x 4096 not in 12 min.
   std::vector<int> actor_hidden{64, 64};   // actor MLP hidden widths, output tanh
@@ -306,7 +306,7 @@ struct OffPolicyConfig {
   int n_step = 5;                      // n-step returns (cut at an episode's end and at the newest data)
   // Vectorised env steps per iteration (the log and checkpoint unit, as ppo's rollout): 512 steps of
   // 128 envs and their 1024 updates take about 2 s on one core, so that latest.pt (with the replay
-  // buffer) every train.checkpoint_every = 10 iterations costs about 5 % of the time; at 64 it cost 44 %.
+  // buffer) every train.checkpoint_every = 10 iterations cost 8 % of the wall time (measured); at 64, 44 %.
   int steps_per_iter = 512;
   int updates_per_step = 2;            // gradient updates (critic) per vectorised env step (FastTD3: 2)
   std::int64_t learning_starts = 20'000;  // env steps (all envs) with random actions before updates
