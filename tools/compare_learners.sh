@@ -8,6 +8,13 @@
 #   bash tools/compare_learners.sh [MINUTES=8] [OUT=runs/compare_case1] [SEEDS="1 2 3"]
 #        [CONFIG=configs/case1.toml] [LEARNERS="ppo ddpg td3"] [JOBS=2] [EPISODES=200]
 #
+# Extra otter_train arguments from the environment, split at spaces: ARGS for every run, PPO_ARGS,
+# DDPG_ARGS and TD3_ARGS for one learner's runs (a learner's own keys, e.g. the case-3 recipe's
+# PPO_ARGS="--set ppo.ent_coef=0.005"; otter_train refuses one learner's keys given to another).
+# The final policies are evaluated on the case's thesis suite, the current grid (cases 3) and 1000
+# random episodes, each under the run's own config (so ARGS such as --set dock.collision="fail"
+# hold there too).
+#
 # Writes OUT/<learner>_s<seed>/ (otter_train run dirs; evals/iter_N/summary.json: EPISODES random
 # episodes, seed 1; eval_<suite>/: the final checkpoint), OUT/learners.png and OUT/learners.md.
 # Needs a build (bash scripts/build.sh) and /usr/bin/python3 (matplotlib for the plot).
@@ -23,9 +30,9 @@ episodes="${7:-200}"
 build="${OTTER_BUILD:-$here/build}"
 threads=$((2 / jobs > 0 ? 2 / jobs : 1))
 case "$(basename "$config")" in
-  case1*) thesis_suite=thesis-7.1 ;;
-  case2*) thesis_suite=thesis-case2 ;;
-  *) thesis_suite=thesis-7.2 ;;
+  case1*) suites=(thesis-7.1) ;;
+  case2*) suites=(thesis-case2) ;;
+  *) suites=(thesis-7.2 current-grid) ;;
 esac
 mkdir -p "$out"
 
@@ -39,9 +46,12 @@ train_one() {  # learner seed
   # checkpoint every iteration (small), the off-policy learners' apart from their latest.pt, which
   # holds the replay buffer and stays at its default of every 10 iterations.
   if [[ "$algo" == ppo ]]; then keep=(--set train.checkpoint_every=1); else keep=(--set train.keep_every=10); fi
-  echo "== $algo seed $seed: otter_train --config $config --algo $algo --minutes $minutes --threads $threads"
+  local own="${algo^^}_ARGS" extra
+  # shellcheck disable=SC2206  # split at spaces on purpose
+  extra=(${ARGS:-} ${!own:-})
+  echo "== $algo seed $seed: otter_train --config $config --algo $algo --minutes $minutes --threads $threads ${extra[*]}"
   "$build/otter_train" --config "$config" --algo "$algo" --minutes "$minutes" --seed "$seed" \
-    --threads "$threads" --run-dir "$dir" "${keep[@]}" 2>"$dir.log" ||
+    --threads "$threads" --run-dir "$dir" "${keep[@]}" "${extra[@]}" 2>"$dir.log" ||
     { tail -5 "$dir.log"; return 1; }
   tail -1 "$dir.log"
 }
@@ -54,7 +64,7 @@ evaluate_one() {  # run dir
     "$build/otter_eval" --policy "$ck" --suite random --episodes "$episodes" --seed 1 --threads 1 \
       --no-plots --no-trajectories --out "$dir/evals/$it" >/dev/null 2>>"$dir.eval.log"
   done
-  for suite in "$thesis_suite" random; do
+  for suite in "${suites[@]}" random; do
     [[ -f "$dir/eval_$suite/summary.json" ]] && continue
     "$build/otter_eval" --policy "$dir/checkpoints/latest.pt" --suite "$suite" --threads 1 \
       --no-trajectories --out "$dir/eval_$suite" >/dev/null 2>>"$dir.eval.log"
@@ -82,7 +92,9 @@ for p in "${pids[@]}"; do wait "$p"; done
 
 args=()
 for r in "${runs[@]}"; do set -- $r; args+=("$out/$1_s$2=$1 s$2"); done
-/usr/bin/python3 "$here/tools/plot_training.py" --learners --suite "$thesis_suite" --table "${args[@]}" | tee "$out/learners.md"
+suite_args=()
+for s in "${suites[@]}"; do suite_args+=(--suite "$s"); done
+/usr/bin/python3 "$here/tools/plot_training.py" --learners "${suite_args[@]}" --table "${args[@]}" | tee "$out/learners.md"
 if /usr/bin/python3 -c "import matplotlib" 2>/dev/null; then
   /usr/bin/python3 "$here/tools/plot_training.py" --group --episodes "$episodes" --out "$out/learners.png" "${args[@]}"
   echo "plot: $out/learners.png"

@@ -6,9 +6,9 @@ those checkpoints with its Wilson 95 % interval, at the wall time and step count
 
 usage: /usr/bin/python3 tools/plot_training.py --out curve.png RUN_DIR[=LABEL] [RUN_DIR[=LABEL] ...]
        /usr/bin/python3 tools/plot_training.py --table RUN_DIR[=LABEL] ...   (markdown summary)
-       /usr/bin/python3 tools/plot_training.py --table --learners --suite thesis-7.1 RUN_DIR=LABEL ...
-           (one row per run with its final policy's RUN_DIR/eval_<suite> and eval_random results;
-           tools/compare_learners.sh)
+       /usr/bin/python3 tools/plot_training.py --table --learners --suite thesis-7.2 --suite current-grid RUN_DIR=LABEL ...
+           (one row per run with its final policy's RUN_DIR/eval_<suite> for each --suite and
+           eval_random results, collisions with the dock counted; tools/compare_learners.sh)
 --group colours the runs by the first word of their labels (e.g. "td3 s1", "td3 s2": one colour
 for td3) and names each group once in the legend.
 
@@ -84,8 +84,10 @@ def table(specs):
         print(f"| {label} | {len(rows)} | {steps / 1e6:.1f} M | {sps / 1e3:.0f} k | {success_over_time(ev, 1)} | {first_s} |")
 
 
-def learners_table(specs, suite):
-    """One row per run: training, held-out success over time, its final policy's evaluations."""
+def learners_table(specs, suites):
+    """One row per run: training, held-out success over time, its final policy's evaluations on each
+    of suites and on 1000 random episodes (docked/episodes, and (N coll.) where N episodes touched
+    the dock's body)."""
     def load(run, name):
         try:
             with open(os.path.join(run, f"eval_{name}", "summary.json")) as f:
@@ -97,9 +99,17 @@ def learners_table(specs, suite):
         v = (j or {}).get(k) or {}
         return fmt.format(v["median"]) if v.get("median") is not None else "-"
 
-    print(f"| run | env steps | gradient updates | held-out success at 1, 2, 4 min, end | first >= 95 % | "
-          f"{suite} | random (1000) | peak abs(u), median episode [m/s] | mean abs(dn/dt), median episode [rad/s²] |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    def docked(j, of=True):
+        if not j:
+            return "-"
+        out = f"{j['outcomes']['docked']}/{j['episodes']}" if of else f"{j['outcomes']['docked']}"
+        coll = (j.get("collisions") or {}).get("episodes", 0)
+        return out + (f" ({coll} coll.)" if coll else "")
+
+    print("| run | env steps | gradient updates | held-out success at 1, 2, 4 min, end | first >= 95 % | "
+          + " | ".join(suites) + " | random (1000) | peak abs(u), median episode [m/s] | "
+          "mean abs(dn/dt), median episode [rad/s²] |")
+    print("|---|---|---|---|---|" + "---|" * len(suites) + "---|---|---|")
     for spec in specs:
         run, label, rows, ev = load_run(spec)
         steps = int(rows[-1]["global_step"]) if rows else 0
@@ -107,11 +117,10 @@ def learners_table(specs, suite):
         updates = sum(int(float(r["minibatches"] or 0)) for r in rows)
         f95 = first_at(ev, 0.95)
         f95 = f"{f95[0] / 60:.1f} min, {f95[1] / 1e6:.1f} M steps" if f95 else "not reached"
-        th, rnd = load(run, suite), load(run, "random")
-        th_s = f"{th['outcomes']['docked']}/{th['episodes']}" if th else "-"
-        rnd_s = f"{rnd['outcomes']['docked']}" if rnd else "-"
-        print(f"| {label} | {steps / 1e6:.1f} M | {updates} | {success_over_time(ev, 0)} | {f95} | {th_s} | "
-              f"{rnd_s} | {med(rnd, 'max_abs_u', '{:.2f}')} | {med(rnd, 'mean_abs_dn_dt', '{:.0f}')} |")
+        rnd = load(run, "random")
+        cols = " | ".join(docked(load(run, s)) for s in suites)
+        print(f"| {label} | {steps / 1e6:.1f} M | {updates} | {success_over_time(ev, 0)} | {f95} | {cols} | "
+              f"{docked(rnd, of=False)} | {med(rnd, 'max_abs_u', '{:.2f}')} | {med(rnd, 'mean_abs_dn_dt', '{:.0f}')} |")
 
 
 def smooth(v, k=5):
@@ -127,13 +136,14 @@ def main():
     ap.add_argument("--out")
     ap.add_argument("--table", action="store_true", help="print a markdown summary instead of plotting")
     ap.add_argument("--learners", action="store_true", help="with --table: the learner comparison's table")
-    ap.add_argument("--suite", default="thesis-7.1", help="with --learners: the thesis suite evaluated")
+    ap.add_argument("--suite", action="append",
+                    help="with --learners: a suite evaluated besides random (repeatable; default thesis-7.1)")
     ap.add_argument("--group", action="store_true", help="one colour per first word of the labels")
     ap.add_argument("--episodes", type=int, default=1000, help="random episodes per checkpoint (axis label)")
     ap.add_argument("runs", nargs="+")
     a = ap.parse_args()
     if a.table:
-        learners_table(a.runs, a.suite) if a.learners else table(a.runs)
+        learners_table(a.runs, a.suite or ["thesis-7.1"]) if a.learners else table(a.runs)
         return
     if not a.out:
         ap.error("--out is required unless --table")

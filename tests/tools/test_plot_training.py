@@ -29,8 +29,9 @@ def fake_run(root, name, curve):
     return d
 
 
-def table(*specs):
-    p = subprocess.run([sys.executable, TOOL, "--table", "--learners", "--suite", "thesis-7.1", *specs],
+def table(*specs, suites=("thesis-7.1",)):
+    flags = [a for s in suites for a in ("--suite", s)]
+    p = subprocess.run([sys.executable, TOOL, "--table", "--learners", *flags, *specs],
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     return p.stdout.splitlines()
@@ -55,3 +56,16 @@ def test_a_run_without_final_evaluations_or_95_percent_says_so(tmp_path):
     assert cells[3] == "-, 20, 20, 94 %"
     assert cells[4] == "not reached"
     assert cells[5:] == ["-", "-", "-", "-"]
+
+
+def test_several_suites_get_a_column_each_and_collisions_are_counted(tmp_path):
+    d = fake_run(str(tmp_path), "ddpg_s1", [(10, 0.97)])
+    summary(os.path.join(d, "eval_thesis-7.2"), 45, 46, collisions={"episodes": 3, "events": 4})
+    summary(os.path.join(d, "eval_current-grid"), 270, 270, collisions={"episodes": 0, "events": 0})
+    summary(os.path.join(d, "eval_random"), 990, 1000, collisions={"episodes": 12, "events": 12})
+    rows = table(d, suites=("thesis-7.2", "current-grid"))
+    head = [c.strip() for c in rows[0].strip("|").split("|")]
+    assert head[5:8] == ["thesis-7.2", "current-grid", "random (1000)"]
+    assert rows[1].count("---") == len(head)
+    cells = [c.strip() for c in rows[2].strip("|").split("|")]
+    assert cells[5:8] == ["45/46 (3 coll.)", "270/270", "990 (12 coll.)"]
