@@ -3,10 +3,12 @@
 # rows of the README's results tables (docs/training.md explains the recipes).
 #
 #   bash scripts/reproduce.sh POLICY [SEED ...]       (default seeds: 1 2 3 4 5)
-#   POLICY: case1 | case2 | case3_dvl | case3_unknown | case1_td3 | case1_ddpg
+#   POLICY: case1 | case2 | case3_dvl | case3_unknown | case3_solid | case1_td3 | case1_ddpg
 #
 # Per seed: otter_train with the recipe into $OUT/POLICY/seed_S (skipped when that run already
-# finished; an interrupted run with a checkpoint is resumed bit for bit), then deterministic
+# finished; an interrupted run with a checkpoint is resumed bit for bit; case3_solid trains in two
+# phases, the first in $OUT/POLICY/seed_S.phase1, the second warm-started from its final
+# checkpoint with a fresh optimiser), then deterministic
 # otter_eval of its final checkpoint on the policy's thesis suite,
 # `random` (the suite's default seed 1), `current-grid` (case 3), and 1000 fresh random episodes
 # drawn with seed 1000 + S that no suite lists, and 10 000 validation episodes drawn with seed 7
@@ -23,7 +25,7 @@
 # the recipe with this step budget instead of its own; nothing is recorded or shipped).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-usage() { sed -n '2,23p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,/^set -euo/{/^set -euo/d;p}' "$0" | sed 's/^# \{0,1\}//'; }
 [[ $# -ge 1 ]] || { usage >&2; exit 2; }
 [[ "$1" == "-h" || "$1" == "--help" ]] && { usage; exit 0; }
 policy="$1"
@@ -41,14 +43,19 @@ if [[ -n "$smoke" ]]; then
 fi
 
 # The recipes: task file, learner settings and budget. One line each; the README quotes them.
+# phase2 (case3_solid): a second run warm-started from the first's final checkpoint with these
+# changes (its own budget; the rest of the recipe as it is).
+phase2=()
 case "$policy" in
   case1)         recipe=(--config configs/case1.toml --total-steps 300000000);         suites=(thesis-7.1 random) ;;
   case2)         recipe=(--config configs/case2.toml --total-steps 200000000);         suites=(thesis-case2 random) ;;
   case3_dvl)     recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005);     suites=(thesis-7.2 current-grid random) ;;
   case3_unknown) recipe=(--config configs/case3_unknown.toml --total-steps 200000000 --set ppo.ent_coef=0.005); suites=(thesis-7.2 current-grid random) ;;
+  case3_solid)   recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005 --set 'dock.collision="fail"' --set dock.berth_docks=true --set current.speed_max=0.6 --set ppo.mirror=true)
+                 phase2=(--total-steps 100000000 --set ppo.lr=1e-4);                       suites=(thesis-7.2 current-grid random) ;;
   case1_td3)     recipe=(--config configs/case1.toml --algo td3 --total-steps 20000000);  suites=(thesis-7.1 random) ;;
   case1_ddpg)    recipe=(--config configs/case1.toml --algo ddpg --total-steps 20000000); suites=(thesis-7.1 random) ;;
-  *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown, case1_td3, case1_ddpg)" >&2; exit 2 ;;
+  *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown, case3_solid, case1_td3, case1_ddpg)" >&2; exit 2 ;;
 esac
 off_policy=0
 [[ "${recipe[*]}" == *"--algo td3"* || "${recipe[*]}" == *"--algo ddpg"* ]] && off_policy=1
@@ -56,7 +63,15 @@ off_policy=0
 threads="${THREADS:-$((off_policy ? 1 : 2))}"
 if [[ -n "$smoke" ]]; then  # the recipe's own budget replaced
   for i in "${!recipe[@]}"; do [[ "${recipe[$i]}" == --total-steps ]] && recipe[$((i + 1))]="$smoke"; done
-  echo "== smoke run: $policy with ${recipe[*]} (not a policy; nothing recorded or shipped)"
+  for i in "${!phase2[@]}"; do [[ "${phase2[$i]}" == --total-steps ]] && phase2[$((i + 1))]="$smoke"; done
+  echo "== smoke run: $policy with ${recipe[*]} ${phase2[*]:+then ${phase2[*]}} (not a policy; nothing recorded or shipped)"
+fi
+# The second phase's full command line: the recipe with phase2's budget, plus its other changes.
+recipe2=()
+if ((${#phase2[@]})); then
+  recipe2=("${recipe[@]}")
+  for i in "${!recipe2[@]}"; do [[ "${recipe2[$i]}" == --total-steps ]] && recipe2[$((i + 1))]="${phase2[1]}"; done
+  recipe2+=("${phase2[@]:2}")
 fi
 for s in "${seeds[@]}"; do
   [[ "$s" =~ ^[0-9]+$ ]] || { echo "reproduce.sh: seed '$s' is not a non-negative integer" >&2; exit 2; }
@@ -65,8 +80,11 @@ ship="${SHIP:-}"
 [[ -z "$ship" || "$ship" == best || "$ship" =~ ^[0-9]+$ ]] || { echo "reproduce.sh: SHIP must be 'best' or a seed, not '$ship'" >&2; exit 2; }
 [[ -x "$build/otter_train" && -x "$build/otter_eval" ]] || bash scripts/build.sh >/dev/null
 
-for s in "${seeds[@]}"; do
-  dir="$out/$policy/seed_$s"
+# train_run DIR SEED ARGS...: otter_train ARGS into DIR, unless DIR holds a finished run; an
+# interrupted one is resumed. Fails if the run stopped before its budget.
+train_run() {
+  local dir="$1" s="$2" keep
+  shift 2
   if grep -q "reached train.total_steps" "$dir/train.log" 2>/dev/null; then
     echo "== $policy seed $s: already trained ($dir)"
   elif [[ -f "$dir/checkpoints/latest.pt" ]]; then
@@ -80,14 +98,13 @@ for s in "${seeds[@]}"; do
   else
     [[ -d "$dir" ]] && rm -rf "$dir"  # started but no checkpoint yet: start again from scratch
     mkdir -p "$(dirname "$dir")"
-    echo "== $policy seed $s: otter_train ${recipe[*]} --seed $s --threads $threads"
+    echo "== $policy seed $s: otter_train $* --seed $s --threads $threads"
     # checkpoint_every=2 only keeps more checkpoints for the learning curve (same training bits);
     # the off-policy learners keep an iter_N.pt every 10 iterations instead (keep_every), their
     # latest.pt, which holds the replay buffer, staying at its default of every 10 too.
     keep=(--set train.checkpoint_every=2)
     ((off_policy)) && keep=(--set train.keep_every=10)
-    "$build/otter_train" "${recipe[@]}" --seed "$s" --threads "$threads" --run-dir "$dir" \
-      "${keep[@]}" 2>"$dir.log"
+    "$build/otter_train" "$@" --seed "$s" --threads "$threads" --run-dir "$dir" "${keep[@]}" 2>"$dir.log"
     mv "$dir.log" "$dir/train.log"
     tail -1 "$dir/train.log"
   fi
@@ -95,6 +112,18 @@ for s in "${seeds[@]}"; do
     # otter_train stopped by SIGINT/SIGTERM exits 0 with a checkpoint: not a finished run.
     echo "reproduce.sh: $policy seed $s stopped before its budget; run the same command again to resume it" >&2
     exit 1
+  fi
+}
+
+for s in "${seeds[@]}"; do
+  dir="$out/$policy/seed_$s"
+  phases=("$dir")
+  if ((${#recipe2[@]})); then
+    phases=("$dir.phase1" "$dir")
+    train_run "$dir.phase1" "$s" "${recipe[@]}"
+    train_run "$dir" "$s" "${recipe2[@]}" --init-from "$dir.phase1/checkpoints/latest.pt"
+  else
+    train_run "$dir" "$s" "${recipe[@]}"
   fi
   ck="$dir/checkpoints/latest.pt"
   for suite in "${suites[@]}" random-fresh validation; do
@@ -107,21 +136,31 @@ for s in "${seeds[@]}"; do
     esac
     "$build/otter_eval" --policy "$ck" "${args[@]}" --threads 1 --no-plots --no-trajectories --out "$ev" | head -1
   done
-  # Time to >= 95 % held-out success: the permanent checkpoints in order, each on 1000 random
+  # Time to >= 95 % held-out success: the permanent checkpoints in order (a two-phase recipe's
+  # first phase, then its second, counted from the start of the first), each on 1000 random
   # episodes drawn with seed 2 (no suite's), until one reaches it.
   if [[ ! -f "$dir/time_to_95.txt" ]]; then
     reached="not reached"
+    wall0=0 step0=0
     shopt -s nullglob  # a short run may have no permanent checkpoint
-    for c in "$dir"/checkpoints/iter_*.pt; do
-      it=$((10#$(basename "$c" .pt | sed 's/iter_//')))
-      ev="$dir/curve/iter_$it"
-      [[ -f "$ev/summary.json" ]] || "$build/otter_eval" --policy "$c" --suite random --seed 2 --threads 1 \
-        --no-plots --no-trajectories --out "$ev" >/dev/null
-      ok=$(/usr/bin/python3 -c "import json,sys; print(int(json.load(open(sys.argv[1]))['success_rate'] >= 0.95))" "$ev/summary.json")
-      if [[ "$ok" == 1 ]]; then
-        reached=$(awk -F, -v it="$it" 'NR > 1 && $1 == it { printf "%.1f s, %d env steps, iteration %d", $3, $2, it }' "$dir/metrics.csv")
-        break
-      fi
+    for pi in "${!phases[@]}"; do
+      p="${phases[$pi]}"
+      for c in "$p"/checkpoints/iter_*.pt; do
+        it=$((10#$(basename "$c" .pt | sed 's/iter_//')))
+        ev="$p/curve/iter_$it"
+        [[ -f "$ev/summary.json" ]] || "$build/otter_eval" --policy "$c" --suite random --seed 2 --threads 1 \
+          --no-plots --no-trajectories --out "$ev" >/dev/null
+        ok=$(/usr/bin/python3 -c "import json,sys; print(int(json.load(open(sys.argv[1]))['success_rate'] >= 0.95))" "$ev/summary.json")
+        if [[ "$ok" == 1 ]]; then
+          phase=""
+          ((${#phases[@]} > 1)) && phase=", phase $((pi + 1))"
+          reached=$(awk -F, -v it="$it" -v w0="$wall0" -v s0="$step0" -v ph="$phase" \
+            'NR > 1 && $1 == it { printf "%.1f s, %d env steps, iteration %d%s", $3 + w0, $2 + s0, it, ph }' "$p/metrics.csv")
+          break 2
+        fi
+      done
+      # The next phase counts on from this one's end (its last metrics row).
+      read -r wall0 step0 < <(awk -F, -v w0="$wall0" -v s0="$step0" 'NR > 1 { w = $3; s = $2 } END { printf "%.3f %d\n", w + w0, s + s0 }' "$p/metrics.csv")
     done
     echo "$reached" > "$dir/time_to_95.txt"
   fi

@@ -5,6 +5,7 @@ import hashlib
 import json
 import os
 import subprocess
+import tomllib
 
 import pytest
 
@@ -81,3 +82,33 @@ def test_off_policy_recipe_smoke_run(tmp_path):
         s = json.loads((run / "eval" / suite / "summary.json").read_text())
         assert s["episodes"] == {"thesis-7.1": 5, "random": 1000, "random-fresh": 1000, "validation": 10000}[suite], suite
     assert "| case1_td3 | thesis-7.1 | 1 |" in p.stdout
+
+
+@needs_build
+def test_two_phase_recipe_smoke_run(tmp_path):
+    # case3_solid: a first run with the dock solid, then a second one warm-started from its final
+    # checkpoint at a fifth of the learning rate; the evaluations are of the second one's.
+    p = reproduce(tmp_path, "case3_solid", "2", SMOKE_STEPS="300000")
+    assert p.returncode == 0, p.stdout + p.stderr
+    first = tmp_path / "out" / "case3_solid" / "seed_2.phase1"
+    run = tmp_path / "out" / "case3_solid" / "seed_2"
+    cfg = {}
+    for d in (first, run):
+        with open(d / "config.toml", "rb") as f:
+            c = cfg[d] = tomllib.load(f)
+        assert c["dock"]["collision"] == "fail" and c["dock"]["berth_docks"] is True, d
+        assert c["current"]["speed_max"] == 0.6 and c["ppo"]["mirror"] is True, d
+        assert c["ppo"]["ent_coef"] == 0.005, d
+        assert c["train"]["total_steps"] == 300000 and c["train"]["seed"] == 2, d
+        assert "reached train.total_steps" in (d / "train.log").read_text()
+    assert cfg[first]["ppo"]["lr"] == 3e-4 and cfg[run]["ppo"]["lr"] == 1e-4
+    assert cfg[run]["train"]["init_from"] == f"{first}/checkpoints/latest.pt"
+    assert not (first / "eval").exists()
+    for suite in ("thesis-7.2", "current-grid", "random", "random-fresh", "validation"):
+        assert (run / "eval" / suite / "summary.json").exists(), suite
+    assert (run / "time_to_95.txt").read_text().strip() == "not reached"
+    # Run again: both phases are found finished and nothing is trained twice.
+    again = reproduce(tmp_path, "case3_solid", "2", SMOKE_STEPS="300000")
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert again.stdout.count("already trained") == 2
+    assert "otter_train --config" not in again.stdout
