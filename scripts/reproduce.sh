@@ -43,16 +43,16 @@ if [[ -n "$smoke" ]]; then
 fi
 
 # The recipes: task file, learner settings and budget. One line each; the README quotes them.
-# phase2 (case3_solid): a second run warm-started from the first's final checkpoint with these
-# changes (its own budget; the rest of the recipe as it is).
-phase2=()
+# phase2 (case3_solid): a second run warm-started from the first's final checkpoint, the recipe
+# with the budget phase2_steps and these changes.
+phase2=() phase2_steps=""
 case "$policy" in
   case1)         recipe=(--config configs/case1.toml --total-steps 300000000);         suites=(thesis-7.1 random) ;;
   case2)         recipe=(--config configs/case2.toml --total-steps 200000000);         suites=(thesis-case2 random) ;;
   case3_dvl)     recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005);     suites=(thesis-7.2 current-grid random) ;;
   case3_unknown) recipe=(--config configs/case3_unknown.toml --total-steps 200000000 --set ppo.ent_coef=0.005); suites=(thesis-7.2 current-grid random) ;;
   case3_solid)   recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005 --set 'dock.collision="fail"' --set dock.berth_docks=true --set current.speed_max=0.6 --set ppo.mirror=true)
-                 phase2=(--total-steps 100000000 --set ppo.lr=1e-4);                       suites=(thesis-7.2 current-grid random) ;;
+                 phase2=(--set ppo.lr=1e-4) phase2_steps=100000000;                       suites=(thesis-7.2 current-grid random) ;;
   case1_td3)     recipe=(--config configs/case1.toml --algo td3 --total-steps 20000000);  suites=(thesis-7.1 random) ;;
   case1_ddpg)    recipe=(--config configs/case1.toml --algo ddpg --total-steps 20000000); suites=(thesis-7.1 random) ;;
   *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown, case3_solid, case1_td3, case1_ddpg)" >&2; exit 2 ;;
@@ -61,17 +61,23 @@ off_policy=0
 [[ "${recipe[*]}" == *"--algo td3"* || "${recipe[*]}" == *"--algo ddpg"* ]] && off_policy=1
 # One learner worker for the off-policy recipes: their updates of 256 samples gain nothing from a second.
 threads="${THREADS:-$((off_policy ? 1 : 2))}"
+# with_steps ARRAY N: the --total-steps of the command line in the array named ARRAY set to N.
+with_steps() {
+  local -n cmd="$1"
+  local i
+  for i in "${!cmd[@]}"; do [[ "${cmd[$i]}" == --total-steps ]] && cmd[$((i + 1))]="$2"; done
+  return 0
+}
 if [[ -n "$smoke" ]]; then  # the recipe's own budget replaced
-  for i in "${!recipe[@]}"; do [[ "${recipe[$i]}" == --total-steps ]] && recipe[$((i + 1))]="$smoke"; done
-  for i in "${!phase2[@]}"; do [[ "${phase2[$i]}" == --total-steps ]] && phase2[$((i + 1))]="$smoke"; done
-  echo "== smoke run: $policy with ${recipe[*]} ${phase2[*]:+then ${phase2[*]}} (not a policy; nothing recorded or shipped)"
+  with_steps recipe "$smoke"
+  if [[ -n "$phase2_steps" ]]; then phase2_steps="$smoke"; fi
+  echo "== smoke run: $policy with ${recipe[*]}${phase2_steps:+, then $phase2_steps more with ${phase2[*]}} (not a policy; nothing recorded or shipped)"
 fi
-# The second phase's full command line: the recipe with phase2's budget, plus its other changes.
+# The second phase's full command line: the recipe with its own budget, plus its other changes.
 recipe2=()
-if ((${#phase2[@]})); then
-  recipe2=("${recipe[@]}")
-  for i in "${!recipe2[@]}"; do [[ "${recipe2[$i]}" == --total-steps ]] && recipe2[$((i + 1))]="${phase2[1]}"; done
-  recipe2+=("${phase2[@]:2}")
+if [[ -n "$phase2_steps" ]]; then
+  recipe2=("${recipe[@]}" "${phase2[@]}")
+  with_steps recipe2 "$phase2_steps"
 fi
 for s in "${seeds[@]}"; do
   [[ "$s" =~ ^[0-9]+$ ]] || { echo "reproduce.sh: seed '$s' is not a non-negative integer" >&2; exit 2; }
