@@ -298,6 +298,24 @@ if(OTTER_BUILD_TESTS)
     endif()
     gtest_discover_tests(${name} DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 900)
   endforeach()
+  # The fused MLP kernels (train/lib/fused_mlp.cpp) built for AVX2 and for plain x86-64 besides the
+  # build's own target, each checked against a double-precision reference (no LibTorch needed).
+  if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+    foreach(isa avx2 generic)
+      set(name test_fused_mlp_${isa})
+      add_executable(${name} tests/isa/test_fused_mlp_isa.cpp train/lib/fused_mlp.cpp)
+      target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/train/include)
+      if(isa STREQUAL "avx2")
+        target_compile_options(${name} PRIVATE -march=haswell)
+      else()
+        target_compile_options(${name} PRIVATE -march=x86-64)
+      endif()
+      target_compile_options(${name} PRIVATE -ffp-contract=fast -fno-trapping-math -Wall -Wextra)
+      target_compile_definitions(${name} PRIVATE OTTER_EXPECT_ISA="${isa}")
+      target_link_libraries(${name} PRIVATE Eigen3::Eigen GTest::gtest_main)
+      gtest_discover_tests(${name} TEST_PREFIX "${isa}." DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 300)
+    endforeach()
+  endif()
   # The embedded library needs nothing but the C++17 standard library, without exceptions or RTTI.
   add_test(NAME embedded.standalone_compile
            COMMAND ${CMAKE_CXX_COMPILER} -std=c++17 -fno-exceptions -fno-rtti -Wall -Wextra -Wpedantic -Werror

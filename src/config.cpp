@@ -37,6 +37,7 @@ enum class Rule {
   frac,        // [0, 1)
   offset,      // [0, 0.5]
   activation,  // "tanh" or "relu"
+  kernel,      // "fused" or "torch"
   layers,      // non-empty list of positive sizes
   algo,        // one of learner_names()
   noise,       // "gaussian" or "param"
@@ -169,6 +170,7 @@ void visit_learner(V&& v, C&... cs) {
   OTTER_F(ppo, actor_hidden, layers);
   OTTER_F(ppo, critic_hidden, layers);
   OTTER_F(ppo, activation, activation);
+  OTTER_F(ppo, kernel, kernel);
   OTTER_F(ppo, log_std_init, any);
   OTTER_F(ppo, lr, positive);
   OTTER_F(ppo, anneal_lr, any);
@@ -256,7 +258,7 @@ static_assert(sizeof(RewardConfig) == 24 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(RandomizeConfig) == 6 * 8, "update visit_task()");
 static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 96 + 80 + 192 + 64 + 48, "update visit_task()");
-static_assert(sizeof(PPOConfig) == 240, "update visit_learner()");
+static_assert(sizeof(PPOConfig) == 272, "update visit_learner()");
 static_assert(sizeof(TrainConfig) == 88 + 32, "update visit_learner()");
 static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");
 #endif
@@ -576,6 +578,8 @@ struct Checker {
   void operator()(const char* key, Rule rule, const std::string& s) const {
     if (rule == Rule::activation && s != "tanh" && s != "relu")
       fail(key, "expected \"tanh\" or \"relu\", got " + quote(s));
+    if (rule == Rule::kernel && s != "fused" && s != "torch")
+      fail(key, "expected \"fused\" or \"torch\", got " + quote(s));
     if (rule == Rule::noise && s != "gaussian" && s != "param")
       fail(key, "expected \"gaussian\" or \"param\", got " + quote(s));
     if (rule == Rule::algo) {

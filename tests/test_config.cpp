@@ -550,6 +550,7 @@ TEST(RoundTrip, EveryKeyIsComparedAndRoundTripsExactly) {
       else if (key == "faults.dvl_dropout") value = "\"zero\"";
       else if (ends(".activation")) value = n.as_string()->get() == "relu" ? "\"tanh\"" : "\"relu\"";
       else if (ends(".noise")) value = "\"param\"";
+      else if (key == "ppo.kernel") value = "\"torch\"";
       else if (key == "train.algo") value = algo == "td3" ? "\"ddpg\"" : "\"td3\"";
       else if (auto* s = n.as_string()) value = "\"" + s->get() + "x\"";
       else if (auto* a = n.as_array()) value = "[" + std::to_string(a->size() ? **a->get(0)->as_integer() : 1) + ", 7]";

@@ -241,6 +241,11 @@ struct PPOConfig {
   std::vector<int> actor_hidden{64, 64};   // hidden layer widths of the policy MLP (mean of the Gaussian)
   std::vector<int> critic_hidden{64, 64};  // hidden layer widths of the value MLP (a separate network)
   std::string activation = "tanh";     // "tanh" or "relu"
+  // How the networks are computed: "fused", the hand-written kernels of train/include/otter_rl/
+  // fused_mlp.hpp (hidden widths multiples of 16; other shapes use LibTorch's modules), or "torch",
+  // LibTorch's Linear and activation modules (every policy trained before 2026-12-25). The same
+  // parameters either way; results differ in float rounding, so a seed's run differs bitwise.
+  std::string kernel = "fused";
   double log_std_init = -0.5;          // initial log of the action noise std (per time_base_s, below)
   double lr = 3e-4;                    // Adam learning rate at the start of the run
   bool anneal_lr = true;               // anneal lr linearly to 0 over the budget (train.total_steps / minutes)

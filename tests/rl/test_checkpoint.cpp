@@ -297,8 +297,16 @@ TEST(Checkpoint, DeterministicPolicyMatchesTheTrainedActor) {
   std::vector<float> act(16);
   pol.act(obs.data_ptr<float>(), 16, act.data());
   torch::NoGradGuard ng;
-  auto ref = tr.model()->action_mean(tr.obs_normalizer().normalize(obs)).clamp(-1, 1).contiguous();
-  for (int i = 0; i < 16; ++i) EXPECT_EQ(act[i], ref.data_ptr<float>()[i]);
+  // The policy runs the actor on LibTorch's modules, bit for bit; training ran it on the fused
+  // kernels (ppo.kernel), which agree to float rounding.
+  ASSERT_TRUE(tr.model()->actor_fused());
+  auto x = tr.obs_normalizer().normalize(obs);
+  auto ref = tr.model()->actor->forward(x).clamp(-1, 1).contiguous();
+  auto trained = tr.model()->action_mean(x).clamp(-1, 1).contiguous();
+  for (int i = 0; i < 16; ++i) {
+    EXPECT_EQ(act[i], ref.data_ptr<float>()[i]);
+    EXPECT_NEAR(act[i], trained.data_ptr<float>()[i], 1e-6);
+  }
   EXPECT_EQ(pol.config_toml(), to_toml(tr.config()));
   fs::remove_all(dir);
 }

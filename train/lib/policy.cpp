@@ -1,5 +1,7 @@
 #include "otter_rl/policy.hpp"
 
+#include "otter_rl/fused_mlp.hpp"
+
 #include <ATen/CPUGeneratorImpl.h>
 #include <ATen/Parallel.h>
 #include <Eigen/Core>
@@ -61,7 +63,91 @@ struct FastTanhImpl : torch::nn::Module {
 };
 TORCH_MODULE(FastTanh);
 
+// The fused kernels' view of an MLP's parameters [W0, b0, W1, b1, ...] (contiguous float32).
+std::vector<fused::Layer> layer_views(const std::vector<torch::Tensor>& p) {
+  std::vector<fused::Layer> v;
+  for (std::size_t i = 0; i + 1 < p.size(); i += 2)
+    v.push_back({p[i].data_ptr<float>(), p[i + 1].data_ptr<float>(), static_cast<int>(p[i].size(1)),
+                 static_cast<int>(p[i].size(0))});
+  return v;
+}
+
+fused::Activation parse_act(const std::string& a) {
+  return a == "relu" ? fused::Activation::relu : fused::Activation::tanh;
+}
+
+std::vector<torch::Tensor> contiguous_params(torch::nn::Sequential& net) {
+  std::vector<torch::Tensor> p;
+  for (auto& t : net->parameters()) p.push_back(t.contiguous());
+  return p;
+}
+
+// The MLP as one autograd node: forward saves the input and the hidden activations; backward
+// returns every weight's and bias's gradient (none for x, which must not require grad).
+struct FusedMlpFn : torch::autograd::Function<FusedMlpFn> {
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x,
+                               const std::string& act, torch::TensorList params) {
+    auto xc = x.contiguous();
+    std::vector<torch::Tensor> ps;
+    for (const auto& t : params) ps.push_back(t.contiguous());
+    const auto layers = layer_views(ps);
+    const std::int64_t R = xc.size(0);
+    std::vector<torch::Tensor> hs;
+    std::vector<float*> hp;
+    for (std::size_t l = 0; l + 1 < layers.size(); ++l) {
+      hs.push_back(torch::empty({R, layers[l].out}, torch::kFloat32));
+      hp.push_back(hs.back().data_ptr<float>());
+    }
+    auto y = torch::empty({R, layers.back().out}, torch::kFloat32);
+    fused::forward(layers, parse_act(act), xc.data_ptr<float>(), R, y.data_ptr<float>(), hp.data());
+    std::vector<torch::Tensor> saved{xc};
+    saved.insert(saved.end(), hs.begin(), hs.end());
+    saved.insert(saved.end(), ps.begin(), ps.end());
+    ctx->save_for_backward(saved);
+    ctx->saved_data["hidden"] = static_cast<std::int64_t>(hs.size());
+    ctx->saved_data["act"] = act;
+    return y;
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grad) {
+    const auto saved = ctx->get_saved_variables();
+    const auto nh = static_cast<std::size_t>(ctx->saved_data["hidden"].toInt());
+    const torch::Tensor& xc = saved[0];
+    std::vector<const float*> hp;
+    for (std::size_t l = 0; l < nh; ++l) hp.push_back(saved[1 + l].data_ptr<float>());
+    std::vector<torch::Tensor> ps(saved.begin() + 1 + static_cast<std::ptrdiff_t>(nh), saved.end());
+    const auto layers = layer_views(ps);
+    auto dY = grad[0].contiguous();
+    torch::autograd::variable_list out{torch::Tensor(), torch::Tensor()};  // x, act
+    std::vector<fused::LayerGrad> g;
+    for (std::size_t i = 0; i + 1 < ps.size(); i += 2) {
+      out.push_back(torch::empty_like(ps[i]));
+      out.push_back(torch::empty_like(ps[i + 1]));
+      g.push_back({out[out.size() - 2].data_ptr<float>(), out.back().data_ptr<float>()});
+    }
+    fused::backward(layers, parse_act(ctx->saved_data["act"].toStringRef()), xc.data_ptr<float>(), hp.data(),
+                    dY.data_ptr<float>(), xc.size(0), g);
+    return out;
+  }
+};
+
 }  // namespace
+
+torch::Tensor fused_mlp_forward(torch::nn::Sequential& net, const std::string& act, const torch::Tensor& x) {
+  if (x.scalar_type() != torch::kFloat32 || x.dim() != 2 || x.requires_grad())
+    throw std::invalid_argument("fused MLP: needs a 2-D float32 input that requires no gradient");
+  auto ps = net->parameters();
+  bool need_grad = false;
+  for (const auto& p : ps) need_grad = need_grad || p.requires_grad();
+  if (torch::GradMode::is_enabled() && need_grad) return FusedMlpFn::apply(x, act, torch::TensorList(ps));
+  torch::NoGradGuard ng;
+  auto xc = x.contiguous();
+  const auto cps = contiguous_params(net);
+  const auto layers = layer_views(cps);
+  auto y = torch::empty({xc.size(0), layers.back().out}, torch::kFloat32);
+  fused::forward(layers, parse_act(act), xc.data_ptr<float>(), xc.size(0), y.data_ptr<float>(), nullptr);
+  return y;
+}
 
 torch::nn::Sequential make_mlp(int in, const std::vector<int>& hidden, int out, const std::string& act,
                                double out_gain, at::Generator& gen) {
@@ -103,6 +189,8 @@ ActorCriticImpl::ActorCriticImpl(const NetSpec& spec, std::uint64_t init_seed) :
   actor = register_module("actor", make_mlp(spec.obs_dim, spec.actor_hidden, spec.act_dim, spec.activation, 0.01, gen));
   critic = register_module("critic", make_mlp(spec.obs_dim, spec.critic_hidden, 1, spec.activation, 1.0, gen));
   log_std = register_parameter("log_std", torch::full({spec.act_dim}, spec.log_std_init, torch::kFloat32));
+  actor_fused_ = spec.fused && fused::supported(spec.actor_hidden, spec.activation);
+  critic_fused_ = spec.fused && fused::supported(spec.critic_hidden, spec.activation);
   if (spec.mirror) {
     const std::string p = otter::mirror_problem(*spec.mirror, spec.obs_dim, spec.act_dim);
     if (!p.empty()) throw std::invalid_argument("invalid mirror: " + p);
@@ -120,19 +208,25 @@ torch::Tensor ActorCriticImpl::mirror_obs(const torch::Tensor& obs) const {
   return obs.index_select(1, obs_index_) * obs_sign_;
 }
 
+torch::Tensor ActorCriticImpl::run(torch::nn::Sequential& net, bool fused, const torch::Tensor& x) {
+  if (fused && x.scalar_type() == torch::kFloat32 && x.dim() == 2 && !x.requires_grad())
+    return fused_mlp_forward(net, spec_.activation, x);
+  return net->forward(x);
+}
+
 // With a mirror, one pass over [obs; S obs] (2B rows), then the average of f(o) and S f(S o).
 torch::Tensor ActorCriticImpl::action_mean(const torch::Tensor& obs) {
-  if (!spec_.mirror) return actor->forward(obs);
+  if (!spec_.mirror) return run(actor, actor_fused_, obs);
   const auto B = obs.size(0);
-  auto both = actor->forward(torch::cat({obs, mirror_obs(obs)}, 0));
+  auto both = run(actor, actor_fused_, torch::cat({obs, mirror_obs(obs)}, 0));
   auto mirrored = both.narrow(0, B, B).index_select(1, act_index_) * act_sign_;
   return 0.5 * (both.narrow(0, 0, B) + mirrored);
 }
 
 torch::Tensor ActorCriticImpl::value(const torch::Tensor& obs) {
-  if (!spec_.mirror) return critic->forward(obs).squeeze(-1);
+  if (!spec_.mirror) return run(critic, critic_fused_, obs).squeeze(-1);
   const auto B = obs.size(0);
-  auto both = critic->forward(torch::cat({obs, mirror_obs(obs)}, 0)).squeeze(-1);
+  auto both = run(critic, critic_fused_, torch::cat({obs, mirror_obs(obs)}, 0)).squeeze(-1);
   return 0.5 * (both.narrow(0, 0, B) + both.narrow(0, B, B));
 }
 

@@ -59,6 +59,7 @@ NetSpec net_spec(const PPOConfig& p, int obs_dim, int act_dim, double h, const V
   s.actor_hidden = p.actor_hidden;
   s.critic_hidden = p.critic_hidden;
   s.activation = p.activation;
+  s.fused = p.kernel == "fused";
   s.log_std_init = h > 0 ? step_log_std_init(p, h) : p.log_std_init;
   return s;
 }

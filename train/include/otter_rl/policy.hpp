@@ -30,6 +30,10 @@ struct NetSpec {
   std::string activation = "tanh";  // "tanh" | "relu"
   double log_std_init = -0.5;
   std::optional<otter::Mirror> mirror;  // equivariant networks (above); nullopt = plain MLPs
+  // Run each MLP with the hand-written kernels of fused_mlp.hpp where they support it (float32 input
+  // that needs no gradient, hidden widths multiples of 16), else with LibTorch's modules. Same
+  // parameters either way; results agree to float rounding, not bitwise (ppo.kernel).
+  bool fused = false;
 };
 
 class ActorCriticImpl : public torch::nn::Module {
@@ -41,6 +45,9 @@ class ActorCriticImpl : public torch::nn::Module {
   // The log-std of the policy's Gaussian: log_std, or with a mirror its symmetrised form (act_dim).
   torch::Tensor policy_log_std() const;
   const NetSpec& spec() const { return spec_; }
+  // Whether the actor / critic run on the fused kernels (NetSpec::fused and a supported shape).
+  bool actor_fused() const { return actor_fused_; }
+  bool critic_fused() const { return critic_fused_; }
 
   torch::nn::Sequential actor{nullptr}, critic{nullptr};
   torch::Tensor log_std;  // (act_dim)
@@ -48,8 +55,10 @@ class ActorCriticImpl : public torch::nn::Module {
  private:
   // S obs for normalised obs rows (B, obs_dim) (defined with a mirror only).
   torch::Tensor mirror_obs(const torch::Tensor& obs) const;
+  torch::Tensor run(torch::nn::Sequential& net, bool fused, const torch::Tensor& x);
 
   NetSpec spec_;
+  bool actor_fused_ = false, critic_fused_ = false;
   torch::Tensor obs_index_, obs_sign_, act_index_, act_sign_;  // the mirror as tensors
 };
 TORCH_MODULE(ActorCritic);
@@ -63,6 +72,12 @@ torch::Tensor gaussian_entropy(const torch::Tensor& log_std);
 // out_gain, biases 0) drawn from `gen`. Linear layers at even indices: <i>.weight/bias.
 torch::nn::Sequential make_mlp(int in, const std::vector<int>& hidden, int out, const std::string& activation,
                                double out_gain, at::Generator& gen);
+
+// net(x) for an MLP of make_mlp's layout (Linear layers at even indices) with the fused kernels
+// (fused_mlp.hpp): a LibTorch autograd function when grad mode is on and a parameter requires
+// grad, a plain call otherwise. x (B, in) float32, not requiring grad; the MLP's activation `act`
+// ("tanh" or "relu"); hidden widths multiples of 16.
+torch::Tensor fused_mlp_forward(torch::nn::Sequential& net, const std::string& act, const torch::Tensor& x);
 
 // Fill `w` (rows x cols) with a (semi-)orthogonal matrix times gain (Saxe et al.), like
 // torch.nn.init.orthogonal_ but drawing from `gen`.
