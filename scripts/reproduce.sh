@@ -20,7 +20,8 @@
 # most validation episodes (ties: the lower seed; kept if it is the shipped one); SHIP=S: seed S.
 # The off-policy policies ship their final iter_N.pt (the policy; latest.pt adds the replay buffer).
 # Environment: OUT (default runs/reproduce), BUILD_DIR (default build), THREADS (learner
-# workers, default the recipe's: 2 for PPO, 1 for DDPG and TD3; another count trains other bits), RECORD (default
+# workers, default the recipe's: 2 for PPO, 1 for DDPG and TD3; another count trains other bits), KERNEL (PPO's
+# ppo.kernel, default torch: the kernel of the recorded seeds; fused is faster, other bits), RECORD (default
 # results/seeds; empty: do not record), SMOKE_STEPS (a smoke run of the whole script, as CI does:
 # the recipe with this step budget instead of its own; nothing is recorded or shipped).
 set -euo pipefail
@@ -61,6 +62,12 @@ off_policy=0
 [[ "${recipe[*]}" == *"--algo td3"* || "${recipe[*]}" == *"--algo ddpg"* ]] && off_policy=1
 # One learner worker for the off-policy recipes: their updates of 256 samples gain nothing from a second.
 threads="${THREADS:-$((off_policy ? 1 : 2))}"
+# The PPO recipes' recorded seeds (results/seeds) were trained on LibTorch's modules, before the
+# fused kernels became ppo.kernel's default (2026-12-25): the recipes pin that kernel, so that a
+# seed trains to the same bits again. KERNEL=fused trains about 1.4x faster, to other bits.
+kernel="${KERNEL:-torch}"
+[[ "$kernel" == torch || "$kernel" == fused ]] || { echo "reproduce.sh: KERNEL must be 'torch' or 'fused', not '$kernel'" >&2; exit 2; }
+((off_policy)) || recipe+=(--set "ppo.kernel=\"$kernel\"")
 # with_steps ARRAY N: the --total-steps of the command line in the array named ARRAY set to N.
 with_steps() {
   local -n cmd="$1"

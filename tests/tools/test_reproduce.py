@@ -45,6 +45,7 @@ def test_smoke_run_trains_evaluates_and_records_nothing(tmp_path):
     assert "total_steps = 300000" in cfg
     assert "ent_coef = 0.005" in cfg
     assert "seed = 9" in cfg
+    assert 'kernel = "torch"' in cfg  # the kernel the recorded seeds were trained with
     assert "reached train.total_steps" in (run / "train.log").read_text()
     for suite in ("thesis-7.2", "current-grid", "random", "random-fresh", "validation"):
         s = json.loads((run / "eval" / suite / "summary.json").read_text())
@@ -63,6 +64,8 @@ def test_smoke_run_refuses_bad_budgets_and_shipping(tmp_path):
     assert p.returncode == 2 and "SMOKE_STEPS must be a positive integer" in p.stderr
     p = reproduce(tmp_path, "case1", "1", SMOKE_STEPS="1000", SHIP="best")
     assert p.returncode == 2 and "ships nothing" in p.stderr
+    p = reproduce(tmp_path, "case1", "1", KERNEL="blas")
+    assert p.returncode == 2 and "KERNEL must be 'torch' or 'fused'" in p.stderr
     assert not (tmp_path / "out").exists()
 
 
