@@ -222,10 +222,13 @@ int train_loop(Learner& tr, const RunConfig& cfg, const fs::path& run_dir, const
   // Before the run directory exists: a checkpoint that does not fit leaves nothing behind.
   if (resume_from.empty() && !cfg.train.init_from.empty()) {
     if constexpr (std::is_same_v<Learner, Trainer>) {
-      tr.warm_start(cfg.train.init_from);
-      if (!comm || comm->rank() == 0)
+      const int added = tr.warm_start(cfg.train.init_from);
+      if (!comm || comm->rank() == 0) {
         std::fprintf(stderr, "warm start from %s (networks and normaliser statistics; fresh optimiser and schedule)\n",
                      cfg.train.init_from.c_str());
+        if (added > 0)
+          std::fprintf(stderr, "warm start: %d observation rows added after the checkpoint's, with zero weights\n", added);
+      }
     }
   }
   if (writer) {

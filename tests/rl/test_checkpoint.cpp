@@ -10,6 +10,7 @@
 #include <fstream>
 #include <random>
 
+#include "otter/docking_env.hpp"
 #include "otter_rl/checkpoint.hpp"
 #include "otter_rl/eval_policy.hpp"
 #include "otter_rl/threads.hpp"
@@ -179,6 +180,71 @@ TEST(Checkpoint, WarmStartTakesTheNetworksAndNormalisersOnly) {
   EXPECT_NE(msg.find("another activation"), std::string::npos) << msg;
   msg = error_of([&] { d.warm_start((dir / "missing.pt").string()); });
   EXPECT_NE(msg.find("missing.pt"), std::string::npos) << msg;
+  fs::remove_all(dir);
+}
+
+// A docking checkpoint trained without obs.valid_flags / obs.shaft_speeds warm-starts a run that
+// observes them: the new rows enter both first layers with zero weights (the networks compute what
+// they did), their normaliser statistics start fresh; rows that would not be a prefix are refused.
+TEST(Checkpoint, WarmStartAddsObservationBlocksAfterTheCheckpoints) {
+  configure_threads(1);
+  auto dir = temp_dir("widen");
+  RunConfig ca;
+  ca.train.seed = 3;
+  ca.ppo.steps_per_env = 8;
+  ca.train.total_steps = 100'000;
+  DockingEnv env_a(ca.task, 16, 0, 1);
+  Trainer a(ca, env_a);
+  a.iterate();
+  const auto path = (dir / "x2.pt").string();
+  a.save_checkpoint(path);
+  const TensorDict da = a.state_dict();
+  ASSERT_EQ(da.at("model.actor.0.weight").size(1), 10);
+
+  RunConfig cb = ca;
+  cb.task.faults.enabled = true;
+  cb.task.obs.valid_flags = true;
+  cb.task.obs.shaft_speeds = true;
+  cb.task.sim.propeller = PropellerModel::lag;
+  DockingEnv env_b(cb.task, 16, 0, 1);
+  Trainer b(cb, env_b);
+  EXPECT_EQ(b.warm_start(path), 4);
+  const TensorDict db = b.state_dict();
+  for (const char* k : {"model.actor.0.weight", "model.critic.0.weight"}) {
+    const auto& w = db.at(k);
+    ASSERT_EQ(w.size(1), 14) << k;
+    EXPECT_TRUE(torch::equal(w.narrow(1, 0, 10), da.at(k))) << k;
+    EXPECT_TRUE(torch::equal(w.narrow(1, 10, 4), torch::zeros({w.size(0), 4}))) << k;
+  }
+  for (const auto& [k, t] : da)
+    if (k.rfind("model.", 0) == 0 && k.find(".0.weight") == std::string::npos) EXPECT_TRUE(torch::equal(t, db.at(k))) << k;
+  // The old rows' statistics continue from a's (with b's first observations added, as always).
+  EXPECT_EQ(db.at("obs_rms.count").item<double>(), da.at("obs_rms.count").item<double>() + 16);
+  // So the actions are a's on the first ten rows, whatever the new rows hold.
+  {
+    torch::NoGradGuard ng;
+    auto o = torch::randn({5, 14});
+    auto o10 = o.narrow(1, 0, 10).contiguous();
+    EXPECT_TRUE(torch::allclose(b.model()->action_mean(o), a.model()->action_mean(o10), 1e-6, 1e-6));
+  }
+  b.iterate();
+
+  // The flags without the current (x1 + flags) are not a prefix of x2 + flags: refused.
+  RunConfig cc = cb;
+  cc.task.obs.measured_current = false;
+  cc.task.obs.shaft_speeds = false;
+  DockingEnv env_c(cc.task, 16, 0, 1);
+  Trainer c(cc, env_c);
+  const auto x1 = (dir / "x1flags.pt").string();
+  c.save_checkpoint(x1);
+  RunConfig cd = ca;
+  cd.task.obs.valid_flags = true;
+  cd.task.faults.enabled = true;
+  DockingEnv env_d(cd.task, 16, 0, 1);
+  Trainer d(cd, env_d);
+  const std::string msg = error_of([&] { d.warm_start(x1); });
+  EXPECT_NE(msg.find("observes 10 rows (x1, valid_flags), this run 12 (x1, current, valid_flags)"), std::string::npos)
+      << msg;
   fs::remove_all(dir);
 }
 

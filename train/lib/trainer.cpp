@@ -407,9 +407,24 @@ TensorDict Trainer::local_state_dict() const {
   return d;
 }
 
-void Trainer::warm_start(const std::string& path) {
+namespace {
+
+// DockingEnv's observation blocks in order (docking-task.md §5): x1's 8 rows, then V_c and beta_c
+// (x2), then the two validity flags, then the two shaft speeds.
+std::vector<std::string> obs_blocks(const ObsConfig& o) {
+  std::vector<std::string> b{"x1"};
+  if (o.measured_current) b.push_back("current");
+  if (o.valid_flags) b.push_back("valid_flags");
+  if (o.shaft_speeds) b.push_back("shaft_speeds");
+  return b;
+}
+std::int64_t obs_rows(const std::vector<std::string>& blocks) { return 8 + 2 * static_cast<std::int64_t>(blocks.size() - 1); }
+
+}  // namespace
+
+int Trainer::warm_start(const std::string& path) {
   const std::string source = path + " (train.init_from)";
-  const TensorDict d = load_tensors(path);
+  TensorDict d = load_tensors(path);
   const std::string algo = check_format_version(d, source);
   if (algo != "ppo")
     throw CheckpointError("train.init_from: checkpoint '" + path + "' was written by the " + algo +
@@ -420,6 +435,42 @@ void Trainer::warm_start(const std::string& path) {
   save_policy(own, model_, cfg_.ppo);
   obs_norm_.save(own, "obs_rms");
   rew_scale_.save(own, "ret_rms");
+  // A docking checkpoint whose observation is a prefix of this run's, blocks added at the end (e.g.
+  // trained without obs.valid_flags or obs.shaft_speeds): both first layers get zero weights for the
+  // new rows, so the networks compute what they computed, and the new rows' normaliser statistics
+  // are this run's fresh ones; training then learns to use them.
+  int added = 0;
+  const std::int64_t ck_obs = tensor_int(require_tensor(d, "meta.obs_dim", source));
+  if (ck_obs < obs_dim_) {
+    const RunConfig ck = parse_run_config(tensor_to_bytes(require_tensor(d, "meta.config_toml", source)),
+                                          source + " (stored config)");
+    const auto ob = obs_blocks(ck.task.obs), nb = obs_blocks(cfg_.task.obs);
+    auto names = [](const std::vector<std::string>& b) {
+      std::string s;
+      for (const auto& x : b) s += (s.empty() ? "" : ", ") + x;
+      return s;
+    };
+    if (obs_rows(ob) != ck_obs || obs_rows(nb) != obs_dim_ || ob.size() >= nb.size() ||
+        !std::equal(ob.begin(), ob.end(), nb.begin()))
+      throw CheckpointError("train.init_from: checkpoint '" + path + "' observes " + std::to_string(ck_obs) +
+                            " rows (" + names(ob) + "), this run " + std::to_string(obs_dim_) + " (" + names(nb) +
+                            "): a warm start may only add observation blocks after the checkpoint's (meta.obs_dim)");
+    const std::int64_t extra = obs_dim_ - ck_obs;
+    for (const char* k : {"model.actor.0.weight", "model.critic.0.weight"}) {
+      const torch::Tensor& w = require_tensor(d, k, source);
+      if (w.dim() != 2 || w.size(1) != ck_obs)
+        throw CheckpointError("train.init_from: checkpoint '" + path + "': tensor '" + k + "' is not (hidden, obs_dim)");
+      d[k] = torch::cat({w, torch::zeros({w.size(0), extra}, w.options())}, 1);
+    }
+    for (const char* k : {"obs_rms.mean", "obs_rms.var"}) {
+      const torch::Tensor& m = require_tensor(d, k, source);
+      if (m.dim() != 1 || m.size(0) != ck_obs)
+        throw CheckpointError("train.init_from: checkpoint '" + path + "': tensor '" + k + "' is not (obs_dim)");
+      d[k] = torch::cat({m, own.at(k).narrow(0, ck_obs, extra).to(m.scalar_type())});
+    }
+    d["meta.obs_dim"] = own.at("meta.obs_dim");
+    added = static_cast<int>(extra);
+  }
   DictSpec expected;
   TensorDict got;
   for (const auto& [k, v] : own) {
@@ -449,6 +500,7 @@ void Trainer::warm_start(const std::string& path) {
     merge_obs_dist(env_obs_);
   else
     obs_norm_.update(env_obs_);
+  return added;
 }
 
 bool Trainer::load_state_dict(const TensorDict& d_in, const std::string& source) {

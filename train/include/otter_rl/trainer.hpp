@@ -92,8 +92,12 @@ class Trainer {
   // log_std and the normaliser statistics (observations and returns) of the PPO checkpoint at
   // `path`; the first observations then enter the loaded statistics. The optimiser, iteration and
   // schedules stay fresh. CheckpointError (naming train.init_from) if it is not a PPO checkpoint
-  // of the same networks and observation size. Distributed: collective, every rank reads `path`.
-  void warm_start(const std::string& path);
+  // of the same networks and observation size, except that a docking checkpoint may observe a
+  // prefix of this run's blocks (x1, V_c and beta_c, obs.valid_flags, obs.shaft_speeds, in that
+  // order): the new rows then get zero weights in both first layers and fresh normaliser
+  // statistics. Returns the number of observation rows so added (0: the same observation).
+  // Distributed: collective, every rank reads `path`.
+  int warm_start(const std::string& path);
 
   ActorCritic& model() { return model_; }
   const ObsNormalizer& obs_normalizer() const { return obs_norm_; }
