@@ -40,15 +40,22 @@ constexpr double kTolerance = 1e-5;
 
 fs::path temp_dir(const std::string& name) { return otter::test_util::fresh_temp_dir("otter_export", name); }
 
-// The shipped models of PPO (ppo = true), which export, or of the other learners, whose actors end
-// in tanh and are refused (Export.ShippedOffPolicyModelsAreRefusedNamingTheLearner).
+// The shipped models of PPO (ppo = true) that the embedded format carries, or of the other
+// learners, whose actors end in tanh and are refused (Export.ShippedOffPolicyModelsAreRefusedNamingTheLearner).
+// A PPO policy that observes the validity flags or the shaft speeds (models/case3_robust.pt) is
+// refused by design (Export.RefusesPoliciesThatObserveShaftSpeedsOrValidityFlags) and left out.
 std::vector<fs::path> shipped_models(bool ppo = true) {
   std::vector<fs::path> m;
   const fs::path dir = fs::path(OTTER_SOURCE_DIR) / "models";
   if (fs::is_directory(dir))
-    for (const auto& e : fs::directory_iterator(dir))
-      if (e.path().extension() == ".pt" && (DeterministicPolicy::load(e.path().string()).algo() == "ppo") == ppo)
-        m.push_back(e.path());
+    for (const auto& e : fs::directory_iterator(dir)) {
+      if (e.path().extension() != ".pt") continue;
+      const DeterministicPolicy p = DeterministicPolicy::load(e.path().string());
+      if ((p.algo() == "ppo") != ppo) continue;
+      const RunConfig cfg = parse_run_config(p.config_toml(), e.path().string());
+      if (ppo && (cfg.task.obs.valid_flags || cfg.task.obs.shaft_speeds)) continue;
+      m.push_back(e.path());
+    }
   std::sort(m.begin(), m.end());
   return m;
 }

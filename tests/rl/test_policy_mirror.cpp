@@ -281,3 +281,37 @@ TEST(PolicyMirror, ShippedSolidDockPolicyDocksTable72) {
   EXPECT_GE(docked, 45);
   EXPECT_LE(collided, 1);
 }
+
+// The shipped robust policy (models/case3_robust.pt, docs/training.md, #14 item 6): trained with
+// the faults, the varying current, the randomised model and propeller lag on, the validity flags
+// and shaft speeds observed, the dock solid; with those conditions off but the lag kept it docks
+// table 7.2 as the README says.
+TEST(PolicyMirror, ShippedRobustPolicyDocksTable72WithLag) {
+  const std::string path = std::string(OTTER_SOURCE_DIR) + "/models/case3_robust.pt";
+  if (!std::ifstream(path).good()) GTEST_SKIP() << "models/case3_robust.pt is not in this tree";
+  auto policy = CheckpointPolicy::load(path);
+  ASSERT_TRUE(DeterministicPolicy::load(path).spec().mirror);
+  RunConfig cfg = parse_run_config(policy->config_toml(), path);
+  EXPECT_TRUE(cfg.task.faults.enabled);
+  EXPECT_TRUE(cfg.task.randomize.enabled);
+  EXPECT_EQ(cfg.task.current.model, CurrentModel::gauss_markov);
+  EXPECT_EQ(cfg.task.sim.propeller, PropellerModel::lag);
+  EXPECT_TRUE(cfg.task.obs.valid_flags);
+  EXPECT_TRUE(cfg.task.obs.shaft_speeds);
+  ASSERT_EQ(cfg.task.dock.collision, CollisionMode::fail);
+  cfg.task.faults.enabled = false;
+  cfg.task.randomize.enabled = false;
+  cfg.task.current.model = CurrentModel::constant;
+  const eval::Suite suite = eval::make_suite("thesis-7.2", eval::SuiteOptions{}, cfg.task);
+  eval::RunOptions opt;
+  opt.keep_trajectories = false;
+  const eval::RunResult r = eval::run_suite(cfg.task, suite, *policy, opt);
+  int docked = 0, collided = 0;
+  for (const auto& e : r.episodes) {
+    docked += e.outcome == Outcome::docked;
+    collided += e.outcome == Outcome::collision;
+  }
+  EXPECT_EQ(r.episodes.size(), 46u);
+  EXPECT_GE(docked, 45);
+  EXPECT_LE(collided, 1);
+}
