@@ -259,6 +259,22 @@ TEST(PolicyMirror, TrainerTakesTheEnvsMirrorOrSaysWhyNot) {
   EXPECT_TRUE(d.count("meta.mirror.obs_index"));
 }
 
+// Table 7.2's 46 episodes under `task`: at least 45 docked, at most one collision.
+void expect_docks_table72(const TaskConfig& task, eval::Policy& policy) {
+  const eval::Suite suite = eval::make_suite("thesis-7.2", eval::SuiteOptions{}, task);
+  eval::RunOptions opt;
+  opt.keep_trajectories = false;
+  const eval::RunResult r = eval::run_suite(task, suite, policy, opt);
+  int docked = 0, collided = 0;
+  for (const auto& e : r.episodes) {
+    docked += e.outcome == Outcome::docked;
+    collided += e.outcome == Outcome::collision;
+  }
+  EXPECT_EQ(r.episodes.size(), 46u);
+  EXPECT_GE(docked, 45);
+  EXPECT_LE(collided, 1);
+}
+
 // The shipped mirror policy (models/case3_solid.pt, docs/training.md): it is mirrored, and under
 // its own config (the dock solid, collisions terminal) it docks table 7.2 as the README says.
 TEST(PolicyMirror, ShippedSolidDockPolicyDocksTable72) {
@@ -268,18 +284,7 @@ TEST(PolicyMirror, ShippedSolidDockPolicyDocksTable72) {
   ASSERT_TRUE(DeterministicPolicy::load(path).spec().mirror);
   const RunConfig cfg = parse_run_config(policy->config_toml(), path);
   ASSERT_EQ(cfg.task.dock.collision, CollisionMode::fail);
-  const eval::Suite suite = eval::make_suite("thesis-7.2", eval::SuiteOptions{}, cfg.task);
-  eval::RunOptions opt;
-  opt.keep_trajectories = false;
-  const eval::RunResult r = eval::run_suite(cfg.task, suite, *policy, opt);
-  int docked = 0, collided = 0;
-  for (const auto& e : r.episodes) {
-    docked += e.outcome == Outcome::docked;
-    collided += e.outcome == Outcome::collision;
-  }
-  EXPECT_EQ(r.episodes.size(), 46u);
-  EXPECT_GE(docked, 45);
-  EXPECT_LE(collided, 1);
+  expect_docks_table72(cfg.task, *policy);
 }
 
 // The shipped robust policy (models/case3_robust.pt, docs/training.md, #14 item 6): trained with
@@ -302,16 +307,5 @@ TEST(PolicyMirror, ShippedRobustPolicyDocksTable72WithLag) {
   cfg.task.faults.enabled = false;
   cfg.task.randomize.enabled = false;
   cfg.task.current.model = CurrentModel::constant;
-  const eval::Suite suite = eval::make_suite("thesis-7.2", eval::SuiteOptions{}, cfg.task);
-  eval::RunOptions opt;
-  opt.keep_trajectories = false;
-  const eval::RunResult r = eval::run_suite(cfg.task, suite, *policy, opt);
-  int docked = 0, collided = 0;
-  for (const auto& e : r.episodes) {
-    docked += e.outcome == Outcome::docked;
-    collided += e.outcome == Outcome::collision;
-  }
-  EXPECT_EQ(r.episodes.size(), 46u);
-  EXPECT_GE(docked, 45);
-  EXPECT_LE(collided, 1);
+  expect_docks_table72(cfg.task, *policy);
 }

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstring>
 #include <stdexcept>
+#include <type_traits>
 
 // The project compiles with -ffp-contract=fast (otter_options): a * b + c on vectors is one FMA.
 
@@ -58,20 +59,25 @@ inline void affine_block(const float* A, std::int64_t lda, int K, const float* M
     for (int c = 0; c < CB; ++c) st(Y + r * ldy + 16 * c, acc[r][c]);
 }
 
-template <int RB>
-inline void affine_rows(const float* A, std::int64_t lda, int K, const float* M, int Hc, const float* bias, float* Y) {
+// f(c0, std::integral_constant<int, CB>{}) for each block of CB <= kCB 16-float vectors of Hc
+// columns, c0 its first column (Hc % 16 == 0).
+template <class F>
+inline void for_column_blocks(int Hc, F&& f) {
   for (int c0 = 0; c0 < Hc; c0 += 16 * kCB) {
-    const int cb = std::min(kCB, (Hc - c0) / 16);
-    const float* m = M + c0;
-    const float* b = bias ? bias + c0 : nullptr;
-    float* y = Y + c0;
-    switch (cb) {
-      case 1: affine_block<RB, 1>(A, lda, K, m, Hc, b, y, Hc); break;
-      case 2: affine_block<RB, 2>(A, lda, K, m, Hc, b, y, Hc); break;
-      case 3: if constexpr (kCB >= 3) affine_block<RB, 3>(A, lda, K, m, Hc, b, y, Hc); break;
-      default: if constexpr (kCB >= 4) affine_block<RB, 4>(A, lda, K, m, Hc, b, y, Hc); break;
+    switch (std::min(kCB, (Hc - c0) / 16)) {
+      case 1: f(c0, std::integral_constant<int, 1>{}); break;
+      case 2: f(c0, std::integral_constant<int, 2>{}); break;
+      case 3: if constexpr (kCB >= 3) f(c0, std::integral_constant<int, 3>{}); break;
+      default: if constexpr (kCB >= 4) f(c0, std::integral_constant<int, 4>{}); break;
     }
   }
+}
+
+template <int RB>
+inline void affine_rows(const float* A, std::int64_t lda, int K, const float* M, int Hc, const float* bias, float* Y) {
+  for_column_blocks(Hc, [&](int c0, auto cb) {
+    affine_block<RB, decltype(cb)::value>(A, lda, K, M + c0, Hc, bias ? bias + c0 : nullptr, Y + c0, Hc);
+  });
 }
 
 // Y (n x Hc, row stride Hc) = bias + A (n x K, stride lda) M (K x Hc, row-major); Hc % 16 == 0.
@@ -116,15 +122,7 @@ inline void acc_block(const float* A, std::int64_t lda, const float* G, std::int
 
 template <int KB>
 inline void acc_rows(const float* A, std::int64_t lda, const float* G, int Hc, std::int64_t n, float* C) {
-  for (int c0 = 0; c0 < Hc; c0 += 16 * kCB) {
-    const int cb = std::min(kCB, (Hc - c0) / 16);
-    switch (cb) {
-      case 1: acc_block<KB, 1>(A, lda, G + c0, Hc, n, C + c0, Hc); break;
-      case 2: acc_block<KB, 2>(A, lda, G + c0, Hc, n, C + c0, Hc); break;
-      case 3: if constexpr (kCB >= 3) acc_block<KB, 3>(A, lda, G + c0, Hc, n, C + c0, Hc); break;
-      default: if constexpr (kCB >= 4) acc_block<KB, 4>(A, lda, G + c0, Hc, n, C + c0, Hc); break;
-    }
-  }
+  for_column_blocks(Hc, [&](int c0, auto cb) { acc_block<KB, decltype(cb)::value>(A, lda, G + c0, Hc, n, C + c0, Hc); });
 }
 
 // C (K x Hc) += A^T G: A (n x K, stride lda), G (n x Hc, stride Hc), Hc % 16 == 0.
