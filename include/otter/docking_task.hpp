@@ -14,6 +14,8 @@
 #include <algorithm>
 #include <cstdint>
 #include <limits>
+#include <string>
+#include <vector>
 
 #include "otter/config.hpp"
 #include "otter/rng.hpp"
@@ -90,6 +92,14 @@ struct TaskConstants {
   int obs_dim() const { return (measured_current ? 10 : 8) + (valid_flags ? 2 : 0) + (shaft_speeds ? 2 : 0); }
   int valid_flag_row() const { return measured_current ? 10 : 8; }  // first validity flag
   int shaft_speed_row() const { return valid_flag_row() + (valid_flags ? 2 : 0); }  // first shaft speed
+  // The observation's blocks in that order: "x1", then "current" (x2), "valid_flags", "shaft_speeds".
+  std::vector<std::string> obs_blocks() const {
+    std::vector<std::string> b{"x1"};
+    if (measured_current) b.push_back("current");
+    if (valid_flags) b.push_back("valid_flags");
+    if (shaft_speeds) b.push_back("shaft_speeds");
+    return b;
+  }
 };
 
 inline TaskConstants TaskConstants::from(const TaskConfig& c) {

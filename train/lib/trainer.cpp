@@ -7,6 +7,7 @@
 #include <limits>
 #include <stdexcept>
 
+#include "otter/docking_task.hpp"
 #include "otter/rng.hpp"
 #include "otter_rl/env_snapshot.hpp"
 #include "otter_rl/eval_policy.hpp"
@@ -407,21 +408,6 @@ TensorDict Trainer::local_state_dict() const {
   return d;
 }
 
-namespace {
-
-// DockingEnv's observation blocks in order (docking-task.md §5): x1's 8 rows, then V_c and beta_c
-// (x2), then the two validity flags, then the two shaft speeds.
-std::vector<std::string> obs_blocks(const ObsConfig& o) {
-  std::vector<std::string> b{"x1"};
-  if (o.measured_current) b.push_back("current");
-  if (o.valid_flags) b.push_back("valid_flags");
-  if (o.shaft_speeds) b.push_back("shaft_speeds");
-  return b;
-}
-std::int64_t obs_rows(const std::vector<std::string>& blocks) { return 8 + 2 * static_cast<std::int64_t>(blocks.size() - 1); }
-
-}  // namespace
-
 int Trainer::warm_start(const std::string& path) {
   const std::string source = path + " (train.init_from)";
   TensorDict d = load_tensors(path);
@@ -444,13 +430,14 @@ int Trainer::warm_start(const std::string& path) {
   if (ck_obs < obs_dim_) {
     const RunConfig ck = parse_run_config(tensor_to_bytes(require_tensor(d, "meta.config_toml", source)),
                                           source + " (stored config)");
-    const auto ob = obs_blocks(ck.task.obs), nb = obs_blocks(cfg_.task.obs);
+    const auto ct = task::TaskConstants::from(ck.task), nt = task::TaskConstants::from(cfg_.task);
+    const auto ob = ct.obs_blocks(), nb = nt.obs_blocks();
     auto names = [](const std::vector<std::string>& b) {
       std::string s;
       for (const auto& x : b) s += (s.empty() ? "" : ", ") + x;
       return s;
     };
-    if (obs_rows(ob) != ck_obs || obs_rows(nb) != obs_dim_ || ob.size() >= nb.size() ||
+    if (ct.obs_dim() != ck_obs || nt.obs_dim() != obs_dim_ || ob.size() >= nb.size() ||
         !std::equal(ob.begin(), ob.end(), nb.begin()))
       throw CheckpointError("train.init_from: checkpoint '" + path + "' observes " + std::to_string(ck_obs) +
                             " rows (" + names(ob) + "), this run " + std::to_string(obs_dim_) + " (" + names(nb) +
