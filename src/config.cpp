@@ -119,6 +119,7 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(obs, current_dir_center_deg, any);
   OTTER_F(obs, current_dir_scale_deg, positive);
   OTTER_F(obs, shaft_speeds, any);
+  OTTER_F(obs, dead_reckoning, any);
 
   // Amplitudes are >= 0 (the formulas carry the signs); the s_* are Gaussian widths (> 0).
   OTTER_F(reward, C_ed, nonneg);
@@ -253,7 +254,7 @@ static_assert(sizeof(InitConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(CurrentConfig) == 11 * 8, "update visit_task()");
 static_assert(sizeof(SensorConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(FaultConfig) == 12 * 8, "update visit_task()");
-static_assert(sizeof(ObsConfig) == 10 * 8, "update visit_task()");
+static_assert(sizeof(ObsConfig) == 10 * 8, "update visit_task()");  // 3 bools in padding
 static_assert(sizeof(RewardConfig) == 24 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(RandomizeConfig) == 6 * 8, "update visit_task()");

@@ -99,6 +99,7 @@ struct FaultArgs {
   const std::uint64_t* key;
   const float* p;                 // DockingEnv::f_p_
   bool dvl_zero;
+  float dr_h;                     // obs.dead_reckoning ? h : 0 (the hold propagated by dr_h R(psi) [u, v])
 };
 
 constexpr std::int32_t kBitPosDropout = 1 << kFaultPosDropout;
@@ -142,6 +143,7 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
   // a loop-invariant bool also kept GCC 12 from vectorising the loop. Same bits as the select.
   [[maybe_unused]] const std::int32_t keep = Faults && fa->dvl_zero ? 0 : -1;
   [[maybe_unused]] const std::int32_t zero_beta = simd::detail::as_int(P[9]) & ~keep;
+  [[maybe_unused]] const float dr_h = Faults ? fa->dr_h : 0.f;
 #pragma omp simd
   for (int l = 0; l < kBlock; ++l) {
     float x = px[l], y = py[l], psi = ppsi[l], u = pu[l], v = pv[l], r = pr[l];
@@ -204,8 +206,6 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       const float hx = f_hx[l], hy = f_hy[l], hpsi = f_hpsi[l];
       const float hu = f_hu[l], hv = f_hv[l], hVc = f_hVc[l], hbeta = f_hbeta[l];
       const float osz = ol ? P[7] : 0.f;
-      x = pd ? hx : xv + osz * co;
-      y = pd ? hy : yv + osz * so;
       psi = pf ? hpsi : psi;
       using simd::detail::as_float;
       using simd::detail::as_int;
@@ -215,14 +215,20 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       v = dd ? dv : v;
       Vc = dd ? dVc : Vc;
       beta = dd ? dbeta : beta;
+      // obs.dead_reckoning: the hold moves with the measured velocity over ground (dr_h = 0: held).
+      float sp, cp;
+      simd::sincos(psi, sp, cp);
+      const float ex = hx + dr_h * (u * cp - v * sp), ey = hy + dr_h * (u * sp + v * cp);
+      x = pd ? ex : xv + osz * co;
+      y = pd ? ey : yv + osz * so;
       const std::int32_t flags = (pd ? kBitPosDropout : 0) | (ol ? kBitPosOutlier : 0) | (pf ? kBitPsiFrozen : 0) |
                                  (dd ? kBitDvlDropout : 0);
       const bool w = up != 0;
       f_flags[l] = w ? flags : prev;
       f_bx[l] = w ? bx : f_bx[l];
       f_by[l] = w ? by : f_by[l];
-      f_hx[l] = w ? (pd ? hx : xv) : hx;
-      f_hy[l] = w ? (pd ? hy : yv) : hy;
+      f_hx[l] = w ? (pd ? ex : xv) : hx;
+      f_hy[l] = w ? (pd ? ey : yv) : hy;
       f_hpsi[l] = w ? psi : hpsi;
       const bool wd = (up & (1 - dd)) != 0;  // a new DVL measurement to hold
       f_hu[l] = wd ? u : hu;
@@ -683,6 +689,7 @@ void DockingEnv::observe_faults_block(int b, const ObsArgs& a, float* out, std::
   fa.key = f_key_.data() + base;
   fa.p = f_p_;
   fa.dvl_zero = dvl_zero_;
+  fa.dr_h = cfg_.obs.dead_reckoning ? static_cast<float>(cfg_.sim.h) : 0.f;
   if (noise_) {
     if (tc_.measured_current) observe_lanes<true, true, true>(tf_, a, &fa, out);
     else observe_lanes<true, false, true>(tf_, a, &fa, out);

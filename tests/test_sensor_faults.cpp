@@ -243,6 +243,63 @@ TEST(SensorFaults, PositionDropoutHoldsAndMatchesTheChain) {
   EXPECT_NEAR(static_cast<double>(steps) / events, mean_steps, 5 * sd / std::sqrt(events)) << events << " outages";
 }
 
+// obs.dead_reckoning: through a GNSS dropout the observed position follows the moving vessel (the
+// last fix propagated with the measured u, v and psi), where the plain hold falls behind it; away
+// from dropouts, and with the key off, the observations are the hold's bit for bit.
+TEST(SensorFaults, DeadReckoningFollowsTheVesselThroughADropout) {
+  double err_max[2] = {0, 0}, err_sum[2] = {0, 0};
+  long held[2] = {0, 0};
+  std::vector<std::vector<float>> fresh_obs[2];
+  for (int dr = 0; dr < 2; ++dr) {
+    TaskConfig c = quiet();
+    c.faults.pos_dropout_rate = 0.2;
+    c.faults.pos_dropout_mean_s = 2.0;
+    c.obs.dead_reckoning = dr == 1;
+    const int n = 16, T = 1200;
+    DockingEnv env(c, n, 17, 1);
+    // Under way at 1 m/s, heading 30 deg, turning gently (both propellers ahead, unequal).
+    for (int i = 0; i < n; ++i) env.set_fixed_init(i, EpisodeInit{500.0, 0.0, kPi / 6, 1.0, 0.0, 0.0});
+    env.reset(17);
+    std::vector<float> act(2 * n);
+    for (int i = 0; i < n; ++i) {
+      act[2 * i] = 0.55f;
+      act[2 * i + 1] = 0.45f;
+    }
+    const double pos = c.obs.pos_scale;
+    for (int k = 1; k <= T; ++k) {
+      env.step(act.data(), act.size());
+      for (int i = 0; i < n; ++i) {
+        ASSERT_EQ(env.outcome()[i], 0) << "env " << i << " step " << k;
+        const std::vector<float> r = row(env, i);
+        const bool drop = env.fault_flags(i) & (1u << kFaultPosDropout);
+        EXPECT_EQ(r[10], drop ? 0.f : 1.f);
+        if (!drop) {
+          if (i == 0) fresh_obs[dr].push_back(r);
+          continue;
+        }
+        const VesselState s = env.true_state(i);
+        const double ex = r[0] * pos + c.world.x_d - s.eta[0], ey = r[1] * pos + c.world.y_d - s.eta[1];
+        const double e = std::hypot(ex, ey);
+        err_max[dr] = std::max(err_max[dr], e);
+        err_sum[dr] += e;
+        ++held[dr];
+      }
+    }
+  }
+  ASSERT_GT(held[0], 1000);
+  EXPECT_EQ(held[0], held[1]);  // the same dropouts: dead reckoning draws nothing
+  // The hold is metres behind a vessel at about 1 m/s; dead reckoning stays within a few of the
+  // fix's noise (0.02 m) plus the float rounding of the integration.
+  EXPECT_GT(err_sum[0] / held[0], 0.5);
+  EXPECT_LT(err_sum[1] / held[1], 0.05) << "mean error through the dropouts";
+  EXPECT_LT(err_max[1], 0.15) << "largest error through the dropouts";
+  // Valid fixes are the same observations with or without the key.
+  ASSERT_EQ(fresh_obs[0].size(), fresh_obs[1].size());
+  for (std::size_t k = 0; k < fresh_obs[0].size(); ++k)
+    for (std::size_t j = 0; j < fresh_obs[0][k].size(); ++j)
+      ASSERT_TRUE(same_bits(fresh_obs[0][k][j], fresh_obs[1][k][j])) << "valid observation " << k << " entry " << j;
+}
+
 // Outliers: exactly the set size from the true position (noise off), one observation each, at the
 // set probability, in directions without a preference.
 TEST(SensorFaults, OutliersHaveTheSetSize) {

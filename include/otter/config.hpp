@@ -137,6 +137,13 @@ struct FaultConfig {
 // shaft_speeds = true appends [n_act_left / n_max, n_act_right / n_max] (the actual shaft speeds
 // [rad/s] of the propeller state, exact, over the forward limit n_max = 103.93 rad/s, so in about
 // [-0.98, 1]). With sim.propeller = "instant" the propeller state is the last applied command.
+// dead_reckoning = true: during a [faults] GNSS dropout the observed position is not the held fix
+// but the navigation's dead-reckoned estimate, the last one propagated each step with the measured
+// velocity over ground rotated by the measured heading, x += h (u cos psi - v sin psi),
+// y += h (u sin psi + v cos psi) (what an Otter's INS/DVL navigation does without a fix). It starts
+// from the last valid fix (noise and bias included, outliers not) and uses the DVL's held or zeroed
+// u, v during a DVL dropout and the frozen psi while the compass is stuck. Changes nothing without
+// a GNSS dropout.
 struct ObsConfig {
   bool measured_current = true;    // x2 (true) or x1 (false)
   bool valid_flags = false;        // append [position valid, DVL valid]
@@ -149,6 +156,7 @@ struct ObsConfig {
   double current_dir_center_deg = 180.0;  // [deg]
   double current_dir_scale_deg = 60.0;    // [deg]
   bool shaft_speeds = false;       // append n_act / n_max of both propellers (2 entries)
+  bool dead_reckoning = false;     // GNSS dropout: propagate the last fix with the measured u, v, psi
 };
 
 // [reward]: every term of §7 (table 6.2, 6.10).
