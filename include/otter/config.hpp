@@ -289,6 +289,12 @@ struct PPOConfig {
   // two propellers' log-std tied, the observation statistics symmetrised. A policy then does on one
   // side whatever it learnt on the other (docs/training.md). Costs a second pass of both MLPs.
   bool mirror = false;
+  // Temporal smoothness of the policy (CAPS, Mysore et al. 2021, "Regularizing action policies for
+  // smooth control"): smooth_coef * mean ||mean(s_t+1) - mean(s_t)||_2 over the rollout's
+  // consecutive steps of one episode is added to the loss. r_adot pays for the change of the
+  // sampled actions, most of which is exploration noise the mean does not control; this term acts
+  // on the deterministic policy's own command rate. Costs one more actor pass. 0 = off.
+  double smooth_coef = 0.0;
 };
 
 // [ddpg] and [td3]: the off-policy learners (train/include/otter_rl/offpolicy.hpp). One struct for

@@ -79,6 +79,14 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
   auto ret = buf.returns.reshape({B});
   auto old_v = buf.values.narrow(0, 0, T).reshape({B});
   const double clip = cfg_.clip_coef;
+  // ppo.smooth_coef (CAPS' temporal smoothness): sample b's next observation is row b + N of the
+  // (T+1) N rows, taken where the episode goes on after step t (1 in `cont`).
+  const bool smooth = cfg_.smooth_coef > 0;
+  torch::Tensor obs_next_rows, cont;
+  if (smooth) {
+    obs_next_rows = buf.obs.reshape({(T + 1) * N, buf.obs_dim});
+    cont = (buf.terminated.logical_or(buf.truncated)).logical_not().to(torch::kFloat32).reshape({B});
+  }
 
   // Data-parallel: the permutation runs over the samples of all ranks (sample b = t * Ntot + env).
   const bool exact = dp && !dp->rank_sampling;        // permute the job's samples
@@ -90,7 +98,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
   UpdateStats s;
   s.lr = lr;
   s.explained_variance = dp ? explained_variance_dp(old_v, ret, *dp->comm) : explained_variance(old_v, ret);
-  double kl_sum = 0, cf_sum = 0, pg_sum = 0, v_sum = 0, ent_sum = 0, gn_sum = 0;
+  double kl_sum = 0, cf_sum = 0, pg_sum = 0, v_sum = 0, ent_sum = 0, gn_sum = 0, sm_sum = 0;
   for (int epoch = 0; epoch < cfg_.epochs && !s.early_stopped; ++epoch) {
     auto perm = torch::randperm(Bperm, gen, torch::TensorOptions().dtype(torch::kInt64));
     // Data-parallel: this rank's samples of each minibatch (in permutation order, as local
@@ -144,7 +152,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
       const std::int64_t chunks = std::max<std::int64_t>(std::min<std::int64_t>(W, nl), (nl + kChunkRows - 1) / kChunkRows);
       opt_.zero_grad();
       for (auto& r : replicas_) r->zero_grad();
-      std::vector<std::array<double, 4>> part(static_cast<std::size_t>(W), {0, 0, 0, 0});  // kl, cf, pg, vl sums
+      std::vector<std::array<double, 5>> part(static_cast<std::size_t>(W), {0, 0, 0, 0, 0});  // kl, cf, pg, vl, smooth sums
       pool_->run([&](int w) {
         ActorCritic& m = w == 0 ? model_ : replicas_[static_cast<std::size_t>(w - 1)];
         auto& acc = part[static_cast<std::size_t>(w)];
@@ -175,7 +183,18 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
           } else {
             v_sum = 0.5 * (v - ret_c).square().sum();
           }
-          ((pg_sum + cfg_.vf_coef * v_sum) * inv_n).backward();
+          auto loss_sum = pg_sum + cfg_.vf_coef * v_sum;
+          if (smooth) {
+            // || mean(s_t+1) - mean(s_t) ||_2 over the steps whose episode goes on; both means
+            // carry the gradient (CAPS, Mysore et al. 2021). The small constant keeps the root's
+            // gradient finite where the two means agree.
+            auto mean_next = m->action_mean(obs_next_rows.index_select(0, idx_c + N));
+            auto dist = ((mean_next - mean).square().sum(1) + 1e-8).sqrt();
+            auto sm_sum_c = (dist * cont.index_select(0, idx_c)).sum();
+            loss_sum = loss_sum + cfg_.smooth_coef * sm_sum_c;
+            acc[4] += sm_sum_c.item<double>();
+          }
+          (loss_sum * inv_n).backward();
           acc[2] += pg_sum.item<double>();
           acc[3] += v_sum.item<double>();
         }
@@ -186,8 +205,8 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
         for (std::size_t i = 0; i < rp.size(); ++i)
           if (rp[i].grad().defined()) params_[i].mutable_grad().add_(rp[i].grad());
       }
-      double kl = 0, cf = 0, pg = 0, vl = 0;
-      for (const auto& a : part) kl += a[0], cf += a[1], pg += a[2], vl += a[3];
+      double kl = 0, cf = 0, pg = 0, vl = 0, sm = 0;
+      for (const auto& a : part) kl += a[0], cf += a[1], pg += a[2], vl += a[3], sm += a[4];
       if (dp) {
         // One allreduce: every gradient and the four sums, flattened into one float32 buffer.
         std::vector<torch::Tensor> flat;
@@ -196,7 +215,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
           flat.push_back(p.grad().reshape({-1}));
         }
         flat.push_back(torch::tensor({static_cast<float>(kl), static_cast<float>(cf), static_cast<float>(pg),
-                                      static_cast<float>(vl)}, torch::kFloat32));
+                                      static_cast<float>(vl), static_cast<float>(sm)}, torch::kFloat32));
         auto fb = torch::cat(flat);
         dp->comm->allreduce_sum(fb, "gradient");
         std::int64_t off = 0;
@@ -205,14 +224,14 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
           off += p.numel();
         }
         const float* st = fb.data_ptr<float>() + off;
-        kl = st[0], cf = st[1], pg = st[2], vl = st[3];
+        kl = st[0], cf = st[1], pg = st[2], vl = st[3], sm = st[4];
       }
-      kl *= inv_n, cf *= inv_n, pg *= inv_n, vl *= inv_n;
+      kl *= inv_n, cf *= inv_n, pg *= inv_n, vl *= inv_n, sm *= inv_n;
       // Entropy bonus (detail 1.10): state-independent, so its minibatch mean is itself.
       auto entropy = gaussian_entropy(model_->policy_log_std());
       if (cfg_.ent_coef != 0) (-cfg_.ent_coef * entropy).backward();
       const double ent = entropy.item<double>();
-      const double loss = pg - cfg_.ent_coef * ent + cfg_.vf_coef * vl;
+      const double loss = pg - cfg_.ent_coef * ent + cfg_.vf_coef * vl + cfg_.smooth_coef * sm;
       auto where = [&] {
         std::ostringstream os;
         os << " (epoch " << epoch << ", minibatch " << k << "; pg_loss " << pg << ", v_loss " << vl
@@ -237,6 +256,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
       v_sum += vl;
       ent_sum += ent;
       gn_sum += gn;
+      sm_sum += sm;
       ++s.minibatches_done;
     }
   }
@@ -248,6 +268,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
     s.v_loss = v_sum / n;
     s.entropy = ent_sum / n;
     s.grad_norm = gn_sum / n;
+    s.smooth_loss = sm_sum / n;
   }
   return s;
 }

@@ -51,6 +51,9 @@ struct UpdateStats {
   double entropy = 0;             // nats per sample (policy entropy, state-independent)
   double grad_norm = 0;           // global L2 norm of the gradient before clipping
   double explained_variance = 0;  // 1 - Var[returns - V_old] / Var[returns] over the batch
+  // ppo.smooth_coef's term before its weight: the mean over samples of ||mean(s_t+1) - mean(s_t)||_2
+  // (0 for a sample whose episode ended in step t); 0 when smooth_coef = 0 (not evaluated).
+  double smooth_loss = 0;
   double lr = 0;
   int minibatches_done = 0;
   bool early_stopped = false;     // target_kl reached
