@@ -100,6 +100,8 @@ struct FaultArgs {
   const float* p;                 // DockingEnv::f_p_
   bool dvl_zero;
   float dr_h;                     // obs.dead_reckoning ? h : 0 (the hold propagated by dr_h R(psi) [u, v])
+  float gv_sigma;                 // obs.gnss_velocity_sigma [m/s]
+  std::int32_t gv_mask;           // obs.gnss_velocity ? all ones : 0
 };
 
 constexpr std::int32_t kBitPosDropout = 1 << kFaultPosDropout;
@@ -144,6 +146,9 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
   [[maybe_unused]] const std::int32_t keep = Faults && fa->dvl_zero ? 0 : -1;
   [[maybe_unused]] const std::int32_t zero_beta = simd::detail::as_int(P[9]) & ~keep;
   [[maybe_unused]] const float dr_h = Faults ? fa->dr_h : 0.f;
+  [[maybe_unused]] const float gv_sigma = Faults ? fa->gv_sigma : 0.f;
+  [[maybe_unused]] const std::int32_t gv_mask = Faults ? fa->gv_mask : 0;
+  [[maybe_unused]] const std::int32_t gv_on = gv_mask != 0 ? 1 : 0;
 #pragma omp simd
   for (int l = 0; l < kBlock; ++l) {
     float x = px[l], y = py[l], psi = ppsi[l], u = pu[l], v = pv[l], r = pr[l];
@@ -209,7 +214,16 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       psi = pf ? hpsi : psi;
       using simd::detail::as_float;
       using simd::detail::as_int;
-      const float du = as_float(as_int(hu) & keep), dv = as_float(as_int(hv) & keep), dVc = as_float(as_int(hVc) & keep);
+      auto sel = [](std::int32_t mask, float a, float b) { return as_float((as_int(a) & mask) | (as_int(b) & ~mask)); };
+      // obs.gnss_velocity: during a DVL dropout with a fix, u and v are the GNSS receiver's
+      // (Doppler) velocity over ground, the true one plus white noise (draws 2^40 + n of the
+      // stream); without a fix either, the last velocity is held (or zeroed) as dvl_dropout says.
+      float zg0, zg1;
+      st.normal2f((std::uint64_t{1} << 40) + static_cast<std::uint64_t>(static_cast<std::uint32_t>(n)), zg0, zg1);
+      const float gu = pu[l] + gv_sigma * zg0, gw = pv[l] + gv_sigma * zg1;
+      const float hdu = as_float(as_int(hu) & keep), hdv = as_float(as_int(hv) & keep);
+      const float du = sel(gv_mask, pd ? hdu : gu, hdu), dv = sel(gv_mask, pd ? hdv : gw, hdv);
+      const float dVc = as_float(as_int(hVc) & keep);
       const float dbeta = as_float((as_int(hbeta) & keep) | zero_beta);
       u = dd ? du : u;
       v = dd ? dv : v;
@@ -231,8 +245,9 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       f_hy[l] = w ? (pd ? ey : yv) : hy;
       f_hpsi[l] = w ? psi : hpsi;
       const bool wd = (up & (1 - dd)) != 0;  // a new DVL measurement to hold
-      f_hu[l] = wd ? u : hu;
-      f_hv[l] = wd ? v : hv;
+      const bool wv = (up & ((1 - dd) | (gv_on & (1 - pd)))) != 0;  // or a GNSS velocity to hold
+      f_hu[l] = wv ? u : hu;
+      f_hv[l] = wv ? v : hv;
       f_hVc[l] = wd ? Vc : hVc;
       f_hbeta[l] = wd ? beta : hbeta;
       valid_pos = pd ? 0.f : 1.f;
@@ -690,6 +705,8 @@ void DockingEnv::observe_faults_block(int b, const ObsArgs& a, float* out, std::
   fa.p = f_p_;
   fa.dvl_zero = dvl_zero_;
   fa.dr_h = cfg_.obs.dead_reckoning ? static_cast<float>(cfg_.sim.h) : 0.f;
+  fa.gv_sigma = static_cast<float>(cfg_.obs.gnss_velocity_sigma);
+  fa.gv_mask = cfg_.obs.gnss_velocity ? -1 : 0;
   if (noise_) {
     if (tc_.measured_current) observe_lanes<true, true, true>(tf_, a, &fa, out);
     else observe_lanes<true, false, true>(tf_, a, &fa, out);

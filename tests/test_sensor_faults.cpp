@@ -74,6 +74,14 @@ std::vector<float> row(const DockingEnv& env, int i) {
 
 bool same_bits(float a, float b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
+// Two runs' observation rows, bit for bit.
+void expect_same_observations(const std::vector<std::vector<float>>& a, const std::vector<std::vector<float>>& b) {
+  ASSERT_EQ(a.size(), b.size());
+  for (std::size_t k = 0; k < a.size(); ++k)
+    for (std::size_t j = 0; j < a[k].size(); ++j)
+      ASSERT_TRUE(same_bits(a[k][j], b[k][j])) << "observation " << k << " entry " << j;
+}
+
 std::vector<float> random_actions(int n, std::uint64_t step) {
   std::vector<float> a(2 * n);
   for (int i = 0; i < n; ++i)
@@ -293,11 +301,62 @@ TEST(SensorFaults, DeadReckoningFollowsTheVesselThroughADropout) {
   EXPECT_GT(err_sum[0] / held[0], 0.5);
   EXPECT_LT(err_sum[1] / held[1], 0.05) << "mean error through the dropouts";
   EXPECT_LT(err_max[1], 0.15) << "largest error through the dropouts";
-  // Valid fixes are the same observations with or without the key.
-  ASSERT_EQ(fresh_obs[0].size(), fresh_obs[1].size());
-  for (std::size_t k = 0; k < fresh_obs[0].size(); ++k)
-    for (std::size_t j = 0; j < fresh_obs[0][k].size(); ++j)
-      ASSERT_TRUE(same_bits(fresh_obs[0][k][j], fresh_obs[1][k][j])) << "valid observation " << k << " entry " << j;
+  expect_same_observations(fresh_obs[0], fresh_obs[1]);  // valid fixes: the same with or without the key
+}
+
+// obs.gnss_velocity: through a DVL dropout the observed u, v are the GNSS receiver's, within its
+// noise of the vessel's, where the held values fall behind an accelerating, turning vessel; outside
+// DVL dropouts the observations are the hold's bit for bit.
+TEST(SensorFaults, GnssVelocityFollowsTheVesselThroughADvlDropout) {
+  double err_sum[2] = {0, 0}, err_max[2] = {0, 0};
+  long out[2] = {0, 0};
+  std::vector<std::vector<float>> valid_obs[2];
+  for (int gv = 0; gv < 2; ++gv) {
+    TaskConfig c = quiet();
+    c.faults.dvl_dropout_rate = 0.3;
+    c.faults.dvl_dropout_mean_s = 3.0;
+    c.obs.gnss_velocity = gv == 1;
+    const int n = 16, T = 800;
+    DockingEnv env(c, n, 19, 1);
+    // From rest, both propellers ahead and unequal: the vessel speeds up to over 1 m/s while it
+    // turns, so the velocity of a dropout's start is soon stale.
+    for (int i = 0; i < n; ++i) env.set_fixed_init(i, EpisodeInit{500.0, 0.0, 0.0, 0.0, 0.0, 0.0});
+    env.reset(19);
+    std::vector<float> act(2 * n);
+    for (int k = 1; k <= T; ++k) {
+      const float a = k < 400 ? 0.9f : -0.3f;  // then it slows down again
+      for (int i = 0; i < n; ++i) {
+        act[2 * i] = a;
+        act[2 * i + 1] = 0.8f * a;
+      }
+      env.step(act.data(), act.size());
+      for (int i = 0; i < n; ++i) {
+        ASSERT_EQ(env.outcome()[i], 0) << "env " << i << " step " << k;
+        const std::vector<float> r = row(env, i);
+        for (float x : r) ASSERT_TRUE(std::isfinite(x));
+        const bool dd = env.fault_flags(i) & (1u << kFaultDvlDropout);
+        EXPECT_EQ(r[11], dd ? 0.f : 1.f);
+        if (!dd) {
+          if (i == 0) valid_obs[gv].push_back(r);
+          continue;
+        }
+        const VesselState s = env.true_state(i);
+        const double e = std::hypot(r[3] * c.obs.u_scale - s.nu[0], r[4] * c.obs.v_scale - s.nu[1]);
+        err_sum[gv] += e;
+        err_max[gv] = std::max(err_max[gv], e);
+        ++out[gv];
+      }
+    }
+  }
+  ASSERT_GT(out[0], 1000);
+  EXPECT_EQ(out[0], out[1]);  // the same dropouts: the receiver's noise has its own draws
+  std::printf("DVL dropouts: %ld observations; |error| of u, v: held mean %.3f max %.3f, GNSS velocity mean %.3f max %.3f m/s\n",
+              out[0], err_sum[0] / out[0], err_max[0], err_sum[1] / out[1], err_max[1]);
+  // The magnitude of a 2-D normal error of 0.05 m/s per component has a mean of 0.063 m/s.
+  EXPECT_GT(err_sum[0] / out[0], 0.15);
+  EXPECT_NEAR(err_sum[1] / out[1], 0.05 * std::sqrt(kPi / 2), 0.01);
+  EXPECT_LT(err_sum[1] / out[1], 0.5 * err_sum[0] / out[0]);
+  expect_same_observations(valid_obs[0], valid_obs[1]);
 }
 
 // Outliers: exactly the set size from the true position (noise off), one observation each, at the
@@ -647,6 +706,10 @@ TEST(SensorFaults, ConfigErrorsNameTheKey) {
   expect_error("[faults]\nenabled = 1\n", "faults.enabled");
   expect_error("[faults]\nstuck = true\n", "faults.stuck");
   expect_error("[obs]\nvalid_flags = \"yes\"\n", "obs.valid_flags");
+  expect_error("[obs]\ndead_reckoning = 1\n", "obs.dead_reckoning");
+  expect_error("[obs]\ngnss_velocity = \"on\"\n", "obs.gnss_velocity");
+  expect_error("[obs]\ngnss_velocity_sigma = -0.05\n", "obs.gnss_velocity_sigma");
+  expect_error("[obs]\ngnss_velocity_sigma = nan\n", "obs.gnss_velocity_sigma");
   // The good values parse, and round-trip.
   const TaskConfig c = parse_task_config("[faults]\nenabled = true\ndvl_dropout = \"zero\"\npos_delay_steps = 100\n", "t.toml");
   EXPECT_TRUE(c.faults.enabled);

@@ -144,6 +144,11 @@ struct FaultConfig {
 // from the last valid fix (noise and bias included, outliers not) and uses the DVL's held or zeroed
 // u, v during a DVL dropout and the frozen psi while the compass is stuck. Changes nothing without
 // a GNSS dropout.
+// gnss_velocity = true: during a [faults] DVL dropout u and v are not held (or zeroed) but the GNSS
+// receiver's velocity over ground (from the carrier's Doppler shift, about 0.05 m/s for a u-blox
+// M8 class receiver), as an INS takes it when the DVL loses bottom lock: the true u, v plus white
+// noise of gnss_velocity_sigma per component. While the fix is lost too, the last velocity is held
+// or zeroed as dvl_dropout says. The measured current still follows dvl_dropout.
 struct ObsConfig {
   bool measured_current = true;    // x2 (true) or x1 (false)
   bool valid_flags = false;        // append [position valid, DVL valid]
@@ -157,6 +162,8 @@ struct ObsConfig {
   double current_dir_scale_deg = 60.0;    // [deg]
   bool shaft_speeds = false;       // append n_act / n_max of both propellers (2 entries)
   bool dead_reckoning = false;     // GNSS dropout: propagate the last fix with the measured u, v, psi
+  bool gnss_velocity = false;      // DVL dropout: u, v from the GNSS receiver's velocity, not held
+  double gnss_velocity_sigma = 0.05;  // that velocity's white noise per component [m/s]
 };
 
 // [reward]: every term of §7 (table 6.2, 6.10).

@@ -67,7 +67,9 @@ inline void sincos(double x, double& s, double& c) {
   c = ((q + 1) & 2) ? -c0 : c0;
 }
 
-inline void sincos(float x, float& s, float& c) {
+// The float sincos, log and sqrt are always inlined: in a big lane loop (the faults' observation)
+// GCC otherwise calls them out of line, and a call stops the loop's vectorisation (10x slower).
+[[gnu::always_inline]] inline void sincos(float x, float& s, float& c) {
   using K = detail::SinCosConst<float>;
   const float kf = (x * K::two_over_pi + K::round_magic) - K::round_magic;
   // As in the double version: the quadrant from kf limited to +-2^30 (NaN -> 0), so that the
@@ -134,7 +136,7 @@ inline float exp(float x) {
 
 // Natural logarithm for float (Cephes logf scheme). log(+-0) = -inf, log(x < 0) = NaN,
 // log(+inf) = +inf, NaN gives NaN; subnormal inputs are scaled first.
-inline float log(float x) {
+[[gnu::always_inline]] inline float log(float x) {
   const std::int32_t ix = detail::as_int(x);
   const bool sub = ix < 0x00800000;  // below FLT_MIN (or <= 0: fixed up at the end)
   const float xs = sub ? x * 8388608.0f : x;  // * 2^23
@@ -166,7 +168,7 @@ inline float log(float x) {
 // correction: within 1 ulp (not always correctly rounded). sqrt(+-0) = +-0, sqrt(+inf) = +inf,
 // sqrt(x < 0) = NaN, NaN gives NaN. (std::sqrt is exact, but GCC does not vectorise it under
 // -fmath-errno.) Special inputs are blended by their bits, as in log().
-inline float sqrt(float x) {
+[[gnu::always_inline]] inline float sqrt(float x) {
   const std::int32_t ix = detail::as_int(x);
   const bool tiny = ix < 0x0d800000;  // below 2^-100 (or <= 0): keep the initial guess in range
   const float xs = tiny ? x * 1.26765060e30f : x;  // * 2^100
