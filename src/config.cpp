@@ -197,6 +197,8 @@ void visit_learner(V&& v, C&... cs) {
   OTTER_F(ppo, bootstrap_truncated, any);
   OTTER_F(ppo, mirror, any);
   OTTER_F(ppo, smooth_coef, nonneg);
+  OTTER_F(ppo, smooth_spatial_coef, nonneg);
+  OTTER_F(ppo, smooth_spatial_sigma, positive);
 
   OTTER_F(train, algo, algo);
   OTTER_F(train, envs, nonneg);
@@ -262,7 +264,7 @@ static_assert(sizeof(RewardConfig) == 24 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(RandomizeConfig) == 6 * 8, "update visit_task()");
 static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 96 + 88 + 192 + 64 + 48, "update visit_task()");
-static_assert(sizeof(PPOConfig) == 280, "update visit_learner()");
+static_assert(sizeof(PPOConfig) == 296, "update visit_learner()");
 static_assert(sizeof(TrainConfig) == 88 + 32, "update visit_learner()");
 static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");
 #endif

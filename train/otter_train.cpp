@@ -120,9 +120,9 @@ std::string iteration_line(const IterationMetrics& m, double progress, double et
   if (off_policy)  // the critic's TD loss, the actor's -Q, gradient updates this iteration
     std::snprintf(learner, sizeof learner, "q_loss %.4g | pi_loss %.4g | %d upd", m.update.v_loss, m.update.pg_loss,
                   m.update.minibatches_done);
-  else if (m.update.smooth_loss > 0)  // ppo.smooth_coef on: its term, before the weight
-    std::snprintf(learner, sizeof learner, "kl %.4f | ev %5.2f | smooth %.4f", m.update.approx_kl,
-                  m.update.explained_variance, m.update.smooth_loss);
+  else if (m.update.smooth_loss > 0 || m.update.smooth_spatial_loss > 0)  // ppo.smooth_*: the terms, unweighted
+    std::snprintf(learner, sizeof learner, "kl %.4f | ev %5.2f | smooth %.4f / %.4f", m.update.approx_kl,
+                  m.update.explained_variance, m.update.smooth_loss, m.update.smooth_spatial_loss);
   else
     std::snprintf(learner, sizeof learner, "kl %.4f | ev %5.2f", m.update.approx_kl, m.update.explained_variance);
   auto opt = [](double v, const char* f) {

@@ -302,6 +302,12 @@ struct PPOConfig {
   // sampled actions, most of which is exploration noise the mean does not control; this term acts
   // on the deterministic policy's own command rate. Costs one more actor pass. 0 = off.
   double smooth_coef = 0.0;
+  // Spatial smoothness (CAPS): smooth_spatial_coef * mean ||mean(s + sigma z) - mean(s)||_2, z
+  // standard normal per entry of the normalised observation, sigma = smooth_spatial_sigma: the
+  // policy's sensitivity to small perturbations (sensor noise), not to the changes of the state
+  // from step to step. One more actor pass. 0 = off.
+  double smooth_spatial_coef = 0.0;
+  double smooth_spatial_sigma = 0.05;  // [normalised observation units]
 };
 
 // [ddpg] and [td3]: the off-policy learners (train/include/otter_rl/offpolicy.hpp). One struct for

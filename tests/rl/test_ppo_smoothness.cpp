@@ -1,7 +1,9 @@
-// ppo.smooth_coef, the temporal smoothness term of PPO's loss (CAPS): its reported value is the
-// mean over the rollout of ||mean(s_t+1) - mean(s_t)||_2 with episode ends cut; alone in the loss it
-// makes the policy's mean vary less from step to step; it never bridges an episode's end; and with
-// smooth_coef = 0 it is not evaluated.
+// ppo.smooth_coef and ppo.smooth_spatial_coef, the smoothness terms of PPO's loss (CAPS). The
+// temporal one's reported value is the mean over the rollout of ||mean(s_t+1) - mean(s_t)||_2 with
+// episode ends cut; alone in the loss it makes the policy's mean vary less from step to step; it
+// never bridges an episode's end. The spatial one's is the mean of ||mean(s + sigma z) - mean(s)||
+// for the perturbations the update draws; alone in the loss it makes the policy less sensitive to
+// them. Either is not evaluated at 0.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -137,4 +139,56 @@ TEST(PpoSmoothness, NeverBridgesAnEpisodeEnd) {
   // Zero advantages, exact values, no term: the actor's gradient is zero and Adam does not move it.
   const auto ps = m->parameters();
   for (std::size_t i = 0; i < ps.size(); ++i) EXPECT_TRUE(torch::equal(ps[i], p0[i])) << "parameter " << i;
+}
+
+// sensitivity(m, obs, sigma, z): mean over rows of ||mean(obs + sigma z) - mean(obs)||.
+namespace {
+double sensitivity(ActorCritic& m, const torch::Tensor& o, const torch::Tensor& pert) {
+  torch::NoGradGuard ng;
+  return (m->action_mean(o + pert) - m->action_mean(o)).square().sum(1).add(1e-8).sqrt().mean().item<double>();
+}
+}  // namespace
+
+TEST(PpoSmoothness, SpatialTermIsTheSensitivityToTheDrawnPerturbations) {
+  configure_threads(1);
+  RolloutBuffer b = make_buffer();
+  ActorCritic m = make_model(true);
+  fill_from_model(b, m);
+  PPOConfig c = base_config();
+  c.smooth_spatial_coef = 0.5;
+  c.smooth_spatial_sigma = 0.3;
+  // The update's draws, in its order: the epoch's permutation, then the minibatch's perturbations.
+  auto g2 = at::make_generator<at::CPUGeneratorImpl>(1);
+  auto perm = torch::randperm(kT * kN, g2, torch::TensorOptions().dtype(torch::kInt64));
+  auto pert = torch::randn({kT * kN, kObs}, g2) * c.smooth_spatial_sigma;
+  auto o = b.obs.narrow(0, 0, kT).reshape({kT * kN, kObs}).index_select(0, perm);
+  const double want = sensitivity(m, o, pert);
+  ASSERT_GT(want, 1e-4);
+  PPOUpdater up(m, c, 1);
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(1);
+  const UpdateStats s = up.update(b, 1e-3, gen);
+  EXPECT_NEAR(s.smooth_spatial_loss, want, 1e-5 * want);
+  EXPECT_EQ(s.smooth_loss, 0.0);  // the temporal term is off
+}
+
+TEST(PpoSmoothness, SpatialTermAloneMakesThePolicyLessSensitive) {
+  configure_threads(1);
+  RolloutBuffer b = make_buffer();
+  ActorCritic m = make_model(true);
+  fill_from_model(b, m);
+  auto g = at::make_generator<at::CPUGeneratorImpl>(9);
+  auto o = b.obs.narrow(0, 0, kT).reshape({kT * kN, kObs});
+  auto pert = torch::randn({kT * kN, kObs}, g) * 0.3;  // fresh perturbations, not the update's
+  const double before = sensitivity(m, o, pert);
+  PPOConfig c = base_config();
+  c.smooth_spatial_coef = 1.0;
+  c.smooth_spatial_sigma = 0.3;
+  c.epochs = 4;
+  c.minibatches = 4;
+  PPOUpdater up(m, c, 2);
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(1);
+  UpdateStats s;
+  for (int k = 0; k < 10; ++k) s = up.update(b, 3e-3, gen);
+  EXPECT_GT(s.smooth_spatial_loss, 0.0);
+  EXPECT_LT(sensitivity(m, o, pert), 0.5 * before) << "before " << before;
 }

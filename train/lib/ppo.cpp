@@ -87,6 +87,8 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
     obs_next_rows = buf.obs.reshape({(T + 1) * N, buf.obs_dim});
     cont = (buf.terminated.logical_or(buf.truncated)).logical_not().to(torch::kFloat32).reshape({B});
   }
+  // ppo.smooth_spatial_coef (CAPS' spatial smoothness): the mean at a perturbed observation.
+  const bool spatial = cfg_.smooth_spatial_coef > 0;
 
   // Data-parallel: the permutation runs over the samples of all ranks (sample b = t * Ntot + env).
   const bool exact = dp && !dp->rank_sampling;        // permute the job's samples
@@ -98,7 +100,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
   UpdateStats s;
   s.lr = lr;
   s.explained_variance = dp ? explained_variance_dp(old_v, ret, *dp->comm) : explained_variance(old_v, ret);
-  double kl_sum = 0, cf_sum = 0, pg_sum = 0, v_sum = 0, ent_sum = 0, gn_sum = 0, sm_sum = 0;
+  double kl_sum = 0, cf_sum = 0, pg_sum = 0, v_sum = 0, ent_sum = 0, gn_sum = 0, sm_sum = 0, sp_sum = 0;
   for (int epoch = 0; epoch < cfg_.epochs && !s.early_stopped; ++epoch) {
     auto perm = torch::randperm(Bperm, gen, torch::TensorOptions().dtype(torch::kInt64));
     // Data-parallel: this rank's samples of each minibatch (in permutation order, as local
@@ -152,7 +154,11 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
       const std::int64_t chunks = std::max<std::int64_t>(std::min<std::int64_t>(W, nl), (nl + kChunkRows - 1) / kChunkRows);
       opt_.zero_grad();
       for (auto& r : replicas_) r->zero_grad();
-      std::vector<std::array<double, 5>> part(static_cast<std::size_t>(W), {0, 0, 0, 0, 0});  // kl, cf, pg, vl, smooth sums
+      std::vector<std::array<double, 6>> part(static_cast<std::size_t>(W), {0, 0, 0, 0, 0, 0});  // kl, cf, pg, vl, temporal, spatial
+      // The spatial term's perturbations, drawn here (not in the workers) so that they do not
+      // depend on the worker count: sigma N(0, 1) per entry of the normalised observation.
+      torch::Tensor pert;
+      if (spatial) pert = torch::randn({nl, buf.obs_dim}, gen) * cfg_.smooth_spatial_sigma;
       pool_->run([&](int w) {
         ActorCritic& m = w == 0 ? model_ : replicas_[static_cast<std::size_t>(w - 1)];
         auto& acc = part[static_cast<std::size_t>(w)];
@@ -194,6 +200,14 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
             loss_sum = loss_sum + cfg_.smooth_coef * sm_sum_c;
             acc[4] += sm_sum_c.item<double>();
           }
+          if (spatial) {
+            // || mean(s + sigma z) - mean(s) ||_2: the policy's sensitivity to a perturbation of its
+            // observation (sensor noise), which leaves its deliberate changes from step to step free.
+            auto mean_p = m->action_mean(o + pert.narrow(0, c, len));
+            auto sp_sum_c = ((mean_p - mean).square().sum(1) + 1e-8).sqrt().sum();
+            loss_sum = loss_sum + cfg_.smooth_spatial_coef * sp_sum_c;
+            acc[5] += sp_sum_c.item<double>();
+          }
           (loss_sum * inv_n).backward();
           acc[2] += pg_sum.item<double>();
           acc[3] += v_sum.item<double>();
@@ -205,17 +219,18 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
         for (std::size_t i = 0; i < rp.size(); ++i)
           if (rp[i].grad().defined()) params_[i].mutable_grad().add_(rp[i].grad());
       }
-      double kl = 0, cf = 0, pg = 0, vl = 0, sm = 0;
-      for (const auto& a : part) kl += a[0], cf += a[1], pg += a[2], vl += a[3], sm += a[4];
+      double kl = 0, cf = 0, pg = 0, vl = 0, sm = 0, sp = 0;
+      for (const auto& a : part) kl += a[0], cf += a[1], pg += a[2], vl += a[3], sm += a[4], sp += a[5];
       if (dp) {
-        // One allreduce: every gradient and the four sums, flattened into one float32 buffer.
+        // One allreduce: every gradient and the six sums, flattened into one float32 buffer.
         std::vector<torch::Tensor> flat;
         for (auto& p : params_) {
           if (!p.grad().defined()) p.mutable_grad() = torch::zeros_like(p);
           flat.push_back(p.grad().reshape({-1}));
         }
         flat.push_back(torch::tensor({static_cast<float>(kl), static_cast<float>(cf), static_cast<float>(pg),
-                                      static_cast<float>(vl), static_cast<float>(sm)}, torch::kFloat32));
+                                      static_cast<float>(vl), static_cast<float>(sm), static_cast<float>(sp)},
+                                     torch::kFloat32));
         auto fb = torch::cat(flat);
         dp->comm->allreduce_sum(fb, "gradient");
         std::int64_t off = 0;
@@ -224,14 +239,15 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
           off += p.numel();
         }
         const float* st = fb.data_ptr<float>() + off;
-        kl = st[0], cf = st[1], pg = st[2], vl = st[3], sm = st[4];
+        kl = st[0], cf = st[1], pg = st[2], vl = st[3], sm = st[4], sp = st[5];
       }
-      kl *= inv_n, cf *= inv_n, pg *= inv_n, vl *= inv_n, sm *= inv_n;
+      kl *= inv_n, cf *= inv_n, pg *= inv_n, vl *= inv_n, sm *= inv_n, sp *= inv_n;
       // Entropy bonus (detail 1.10): state-independent, so its minibatch mean is itself.
       auto entropy = gaussian_entropy(model_->policy_log_std());
       if (cfg_.ent_coef != 0) (-cfg_.ent_coef * entropy).backward();
       const double ent = entropy.item<double>();
-      const double loss = pg - cfg_.ent_coef * ent + cfg_.vf_coef * vl + cfg_.smooth_coef * sm;
+      const double loss =
+          pg - cfg_.ent_coef * ent + cfg_.vf_coef * vl + cfg_.smooth_coef * sm + cfg_.smooth_spatial_coef * sp;
       auto where = [&] {
         std::ostringstream os;
         os << " (epoch " << epoch << ", minibatch " << k << "; pg_loss " << pg << ", v_loss " << vl
@@ -257,6 +273,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
       ent_sum += ent;
       gn_sum += gn;
       sm_sum += sm;
+      sp_sum += sp;
       ++s.minibatches_done;
     }
   }
@@ -269,6 +286,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
     s.entropy = ent_sum / n;
     s.grad_norm = gn_sum / n;
     s.smooth_loss = sm_sum / n;
+    s.smooth_spatial_loss = sp_sum / n;
   }
   return s;
 }

@@ -54,6 +54,8 @@ struct UpdateStats {
   // ppo.smooth_coef's term before its weight: the mean over samples of ||mean(s_t+1) - mean(s_t)||_2
   // (0 for a sample whose episode ended in step t); 0 when smooth_coef = 0 (not evaluated).
   double smooth_loss = 0;
+  // ppo.smooth_spatial_coef's term before its weight: the mean of ||mean(s + sigma z) - mean(s)||_2.
+  double smooth_spatial_loss = 0;
   double lr = 0;
   int minibatches_done = 0;
   bool early_stopped = false;     // target_kl reached
