@@ -99,8 +99,9 @@ void expect_same(const TensorDict& got, const TensorDict& want, const std::strin
     EXPECT_EQ(g.sizes(), w.sizes()) << name;
     EXPECT_EQ(g.requires_grad(), w.requires_grad()) << name;
     EXPECT_TRUE(g.is_contiguous()) << name;
-    if (w.nbytes() > 0)  // an empty tensor's data pointer may be null, which memcmp may not get
+    if (w.nbytes() > 0) {  // an empty tensor's data pointer may be null, which memcmp may not get
       EXPECT_EQ(std::memcmp(g.data_ptr(), w.contiguous().data_ptr(), static_cast<std::size_t>(w.nbytes())), 0) << name;
+    }
   }
 }
 

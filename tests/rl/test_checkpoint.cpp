@@ -217,7 +217,9 @@ TEST(Checkpoint, WarmStartAddsObservationBlocksAfterTheCheckpoints) {
     EXPECT_TRUE(torch::equal(w.narrow(1, 10, 4), torch::zeros({w.size(0), 4}))) << k;
   }
   for (const auto& [k, t] : da)
-    if (k.rfind("model.", 0) == 0 && k.find(".0.weight") == std::string::npos) EXPECT_TRUE(torch::equal(t, db.at(k))) << k;
+    if (k.rfind("model.", 0) == 0 && k.find(".0.weight") == std::string::npos) {
+      EXPECT_TRUE(torch::equal(t, db.at(k))) << k;
+    }
   // The old rows' statistics continue from a's (with b's first observations added, as always).
   EXPECT_EQ(db.at("obs_rms.count").item<double>(), da.at("obs_rms.count").item<double>() + 16);
   // So the actions are a's on the first ten rows, whatever the new rows hold.
