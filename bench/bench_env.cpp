@@ -15,6 +15,9 @@
 //                  Issue #14 allows at most 1.3 x BM_EnvStep's time.
 //   BM_EnvStepFaults  BM_EnvStep with every sensor fault on at its default strength and the
 //                  validity flags ([faults], obs.valid_flags; docs/docking-task.md §4a)
+//   BM_EnvStepFaultsNav  BM_EnvStepFaults with the navigation through the dropouts on
+//                  (obs.dead_reckoning, obs.gnss_velocity), as models/case3_robust.pt is trained;
+//                  off (BM_EnvStepFaults) they cost nothing
 //
 //   ./bench_env --benchmark_filter='N:4096/' --benchmark_repetitions=3
 //
@@ -76,6 +79,15 @@ void BM_EnvStepFaults(benchmark::State& state) {
   step_env<DockingEnv>(state, cfg);
 }
 
+void BM_EnvStepFaultsNav(benchmark::State& state) {
+  TaskConfig cfg = bench::case3_config();
+  cfg.faults.enabled = true;
+  cfg.obs.valid_flags = true;
+  cfg.obs.dead_reckoning = true;
+  cfg.obs.gnss_velocity = true;
+  step_env<DockingEnv>(state, cfg);
+}
+
 }  // namespace
 
 BENCHMARK(BM_EnvStep)
@@ -90,5 +102,6 @@ BENCHMARK(BM_EnvStepAoS)
 BENCHMARK(BM_EnvStepRealism)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 BENCHMARK(BM_EnvStepRandomized)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 BENCHMARK(BM_EnvStepFaults)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
+BENCHMARK(BM_EnvStepFaultsNav)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -99,9 +99,8 @@ struct FaultArgs {
   const std::uint64_t* key;
   const float* p;                 // DockingEnv::f_p_
   bool dvl_zero;
-  float dr_h;                     // obs.dead_reckoning ? h : 0 (the hold propagated by dr_h R(psi) [u, v])
+  float dr_h;                     // sim.h [s]: with obs.dead_reckoning the hold moves by dr_h R(psi) [u, v]
   float gv_sigma;                 // obs.gnss_velocity_sigma [m/s]
-  std::int32_t gv_mask;           // obs.gnss_velocity ? all ones : 0
 };
 
 constexpr std::int32_t kBitPosDropout = 1 << kFaultPosDropout;
@@ -109,7 +108,9 @@ constexpr std::int32_t kBitPosOutlier = 1 << kFaultPosOutlier;
 constexpr std::int32_t kBitPsiFrozen = 1 << kFaultPsiFrozen;
 constexpr std::int32_t kBitDvlDropout = 1 << kFaultDvlDropout;
 
-template <bool Noise, bool Current, bool Faults>
+// DR / GV: obs.dead_reckoning / obs.gnss_velocity (only with Faults), as template flags so that
+// the lane loop draws and computes nothing for them when they are off (the default).
+template <bool Noise, bool Current, bool Faults, bool DR = false, bool GV = false>
 void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultArgs* fa, float* __restrict out) {
   const float* __restrict px = a.x;
   const float* __restrict py = a.y;
@@ -145,10 +146,10 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
   // a loop-invariant bool also kept GCC 12 from vectorising the loop. Same bits as the select.
   [[maybe_unused]] const std::int32_t keep = Faults && fa->dvl_zero ? 0 : -1;
   [[maybe_unused]] const std::int32_t zero_beta = simd::detail::as_int(P[9]) & ~keep;
-  [[maybe_unused]] const float dr_h = Faults ? fa->dr_h : 0.f;
-  [[maybe_unused]] const float gv_sigma = Faults ? fa->gv_sigma : 0.f;
-  [[maybe_unused]] const std::int32_t gv_mask = Faults ? fa->gv_mask : 0;
-  [[maybe_unused]] const std::int32_t gv_on = gv_mask != 0 ? 1 : 0;
+  static_assert(Faults || (!DR && !GV), "dead reckoning and GNSS velocity act only in dropouts");
+  [[maybe_unused]] const float dr_h = DR ? fa->dr_h : 0.f;
+  [[maybe_unused]] const float gv_sigma = GV ? fa->gv_sigma : 0.f;
+  [[maybe_unused]] constexpr std::int32_t gv_on = GV ? 1 : 0;
 #pragma omp simd
   for (int l = 0; l < kBlock; ++l) {
     float x = px[l], y = py[l], psi = ppsi[l], u = pu[l], v = pv[l], r = pr[l];
@@ -214,25 +215,32 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       psi = pf ? hpsi : psi;
       using simd::detail::as_float;
       using simd::detail::as_int;
-      auto sel = [](std::int32_t mask, float a, float b) { return as_float((as_int(a) & mask) | (as_int(b) & ~mask)); };
       // obs.gnss_velocity: during a DVL dropout with a fix, u and v are the GNSS receiver's
       // (Doppler) velocity over ground, the true one plus white noise (draws 2^40 + n of the
       // stream); without a fix either, the last velocity is held (or zeroed) as dvl_dropout says.
-      float zg0, zg1;
-      st.normal2f((std::uint64_t{1} << 40) + static_cast<std::uint64_t>(static_cast<std::uint32_t>(n)), zg0, zg1);
-      const float gu = pu[l] + gv_sigma * zg0, gw = pv[l] + gv_sigma * zg1;
       const float hdu = as_float(as_int(hu) & keep), hdv = as_float(as_int(hv) & keep);
-      const float du = sel(gv_mask, pd ? hdu : gu, hdu), dv = sel(gv_mask, pd ? hdv : gw, hdv);
+      float du = hdu, dv = hdv;
+      if constexpr (GV) {
+        float zg0, zg1;
+        st.normal2f((std::uint64_t{1} << 40) + static_cast<std::uint64_t>(static_cast<std::uint32_t>(n)), zg0, zg1);
+        const float gu = pu[l] + gv_sigma * zg0, gw = pv[l] + gv_sigma * zg1;
+        du = pd ? hdu : gu;
+        dv = pd ? hdv : gw;
+      }
       const float dVc = as_float(as_int(hVc) & keep);
       const float dbeta = as_float((as_int(hbeta) & keep) | zero_beta);
       u = dd ? du : u;
       v = dd ? dv : v;
       Vc = dd ? dVc : Vc;
       beta = dd ? dbeta : beta;
-      // obs.dead_reckoning: the hold moves with the measured velocity over ground (dr_h = 0: held).
-      float sp, cp;
-      simd::sincos(psi, sp, cp);
-      const float ex = hx + dr_h * (u * cp - v * sp), ey = hy + dr_h * (u * sp + v * cp);
+      // obs.dead_reckoning: the hold moves with the measured velocity over ground (off: held).
+      float ex = hx, ey = hy;
+      if constexpr (DR) {
+        float sp, cp;
+        simd::sincos(psi, sp, cp);
+        ex = hx + dr_h * (u * cp - v * sp);
+        ey = hy + dr_h * (u * sp + v * cp);
+      }
       x = pd ? ex : xv + osz * co;
       y = pd ? ey : yv + osz * so;
       const std::int32_t flags = (pd ? kBitPosDropout : 0) | (ol ? kBitPosOutlier : 0) | (pf ? kBitPsiFrozen : 0) |
@@ -271,6 +279,19 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       out[k * kBlock + l] = valid_pos;
       out[(k + 1) * kBlock + l] = valid_dvl;
     }
+  }
+}
+
+// observe_lanes with faults, its navigation flags chosen at run time.
+template <bool Noise, bool Current>
+void observe_fault_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultArgs& fa, bool dr, bool gv,
+                         float* __restrict out) {
+  if (dr) {
+    if (gv) observe_lanes<Noise, Current, true, true, true>(t, a, &fa, out);
+    else observe_lanes<Noise, Current, true, true, false>(t, a, &fa, out);
+  } else {
+    if (gv) observe_lanes<Noise, Current, true, false, true>(t, a, &fa, out);
+    else observe_lanes<Noise, Current, true, false, false>(t, a, &fa, out);
   }
 }
 
@@ -704,15 +725,15 @@ void DockingEnv::observe_faults_block(int b, const ObsArgs& a, float* out, std::
   fa.key = f_key_.data() + base;
   fa.p = f_p_;
   fa.dvl_zero = dvl_zero_;
-  fa.dr_h = cfg_.obs.dead_reckoning ? static_cast<float>(cfg_.sim.h) : 0.f;
+  fa.dr_h = static_cast<float>(cfg_.sim.h);
   fa.gv_sigma = static_cast<float>(cfg_.obs.gnss_velocity_sigma);
-  fa.gv_mask = cfg_.obs.gnss_velocity ? -1 : 0;
+  const bool dr = cfg_.obs.dead_reckoning, gv = cfg_.obs.gnss_velocity;
   if (noise_) {
-    if (tc_.measured_current) observe_lanes<true, true, true>(tf_, a, &fa, out);
-    else observe_lanes<true, false, true>(tf_, a, &fa, out);
+    if (tc_.measured_current) observe_fault_lanes<true, true>(tf_, a, fa, dr, gv, out);
+    else observe_fault_lanes<true, false>(tf_, a, fa, dr, gv, out);
   } else {
-    if (tc_.measured_current) observe_lanes<false, true, true>(tf_, a, &fa, out);
-    else observe_lanes<false, false, true>(tf_, a, &fa, out);
+    if (tc_.measured_current) observe_fault_lanes<false, true>(tf_, a, fa, dr, gv, out);
+    else observe_fault_lanes<false, false>(tf_, a, fa, dr, gv, out);
   }
   // The episodes' records (scalar; cheap next to the lanes): onsets and active observations.
   const int valid = std::min(kBlock, n_ - base);
