@@ -3,14 +3,16 @@
 # rows of the README's results tables (docs/training.md explains the recipes).
 #
 #   bash scripts/reproduce.sh POLICY [SEED ...]       (default seeds: 1 2 3 4 5)
-#   POLICY: case1 | case2 | case3_dvl | case3_unknown | case3_solid | case1_td3 | case1_ddpg
+#   POLICY: case1 | case2 | case3_dvl | case3_unknown | case3_solid | case3_robust | case1_td3 | case1_ddpg
 #
 # Per seed: otter_train with the recipe into $OUT/POLICY/seed_S (skipped when that run already
 # finished; an interrupted run with a checkpoint is resumed bit for bit; case3_solid trains in two
-# phases, the first in $OUT/POLICY/seed_S.phase1, the second warm-started from its final
-# checkpoint with a fresh optimiser), then deterministic
+# phases, case3_robust in six, phase k in $OUT/POLICY/seed_S.phaseK and the last in
+# $OUT/POLICY/seed_S, each warm-started from the one before's final checkpoint with a fresh
+# optimiser), then deterministic
 # otter_eval of its final checkpoint on the policy's thesis suite,
-# `random` (the suite's default seed 1), `current-grid` (case 3), and 1000 fresh random episodes
+# `random` (the suite's default seed 1), `current-grid` (case 3; case3_robust: also `faults`, and
+# every suite clean as docs/training.md evaluates it), and 1000 fresh random episodes
 # drawn with seed 1000 + S that no suite lists, and 10 000 validation episodes drawn with seed 7
 # (the shipping choice; no table reports them). The small results of each seed (evaluation
 # summaries, time to 95 %, learning curve, budget, resolved config) are recorded in
@@ -44,19 +46,33 @@ if [[ -n "$smoke" ]]; then
 fi
 
 # The recipes: task file, learner settings and budget. One line each; the README quotes them.
-# phase2 (case3_solid): a second run warm-started from the first's final checkpoint, the recipe
-# with the budget phase2_steps and these changes.
-phase2=() phase2_steps=""
+# phases (case3_solid, case3_robust): the runs after the first, each warm-started from the one
+# before's final checkpoint, with the recipe, every change listed up to it (one string of
+# arguments per phase, cumulative) and its budget phase_steps. eval_args: added to every
+# evaluation of the policy.
+phases=() phase_steps=() eval_args=()
+# case3_robust (docs/training.md, "A robust policy from the clean one" and "Navigation through the
+# dropouts"): case3_solid's two phases, then every condition of issue #14 on (e1), the validity
+# flags and shaft speeds observed (e3), dead reckoning (e7), a desired speed of 0.15 m/s at the
+# dock (f1). Those four were trained with the fused kernels. Evaluated clean (faults, the
+# randomised model and the varying current off, the propeller lag kept), and under faults.
+robust_on='--set faults.enabled=true --set current.model="gauss-markov" --set randomize.enabled=true --set sim.propeller="lag" --set ppo.kernel="fused"'
 case "$policy" in
   case1)         recipe=(--config configs/case1.toml --total-steps 300000000);         suites=(thesis-7.1 random) ;;
   case2)         recipe=(--config configs/case2.toml --total-steps 200000000);         suites=(thesis-case2 random) ;;
   case3_dvl)     recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005);     suites=(thesis-7.2 current-grid random) ;;
   case3_unknown) recipe=(--config configs/case3_unknown.toml --total-steps 200000000 --set ppo.ent_coef=0.005); suites=(thesis-7.2 current-grid random) ;;
   case3_solid)   recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005 --set 'dock.collision="fail"' --set dock.berth_docks=true --set current.speed_max=0.6 --set ppo.mirror=true)
-                 phase2=(--set ppo.lr=1e-4) phase2_steps=100000000;                       suites=(thesis-7.2 current-grid random) ;;
+                 phases=("--set ppo.lr=1e-4") phase_steps=(100000000);                     suites=(thesis-7.2 current-grid random) ;;
+  case3_robust)  recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005 --set 'dock.collision="fail"' --set dock.berth_docks=true --set current.speed_max=0.6 --set ppo.mirror=true)
+                 phases=("--set ppo.lr=1e-4" "$robust_on" "--set obs.valid_flags=true --set obs.shaft_speeds=true"
+                         "--set obs.dead_reckoning=true" "--set reward.u_d_near=0.15")
+                 phase_steps=(100000000 100000000 100000000 100000000 100000000)
+                 eval_args=(--set faults.enabled=false --set randomize.enabled=false --set 'current.model="constant"')
+                 suites=(thesis-7.2 current-grid faults random) ;;
   case1_td3)     recipe=(--config configs/case1.toml --algo td3 --total-steps 20000000);  suites=(thesis-7.1 random) ;;
   case1_ddpg)    recipe=(--config configs/case1.toml --algo ddpg --total-steps 20000000); suites=(thesis-7.1 random) ;;
-  *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown, case3_solid, case1_td3, case1_ddpg)" >&2; exit 2 ;;
+  *) echo "reproduce.sh: unknown policy '$policy' (case1, case2, case3_dvl, case3_unknown, case3_solid, case3_robust, case1_td3, case1_ddpg)" >&2; exit 2 ;;
 esac
 off_policy=0
 [[ "${recipe[*]}" == *"--algo td3"* || "${recipe[*]}" == *"--algo ddpg"* ]] && off_policy=1
@@ -77,15 +93,20 @@ with_steps() {
 }
 if [[ -n "$smoke" ]]; then  # the recipe's own budget replaced
   with_steps recipe "$smoke"
-  if [[ -n "$phase2_steps" ]]; then phase2_steps="$smoke"; fi
-  echo "== smoke run: $policy with ${recipe[*]}${phase2_steps:+, then $phase2_steps more with ${phase2[*]}} (not a policy; nothing recorded or shipped)"
+  for k in "${!phase_steps[@]}"; do phase_steps[$k]="$smoke"; done
+  echo "== smoke run: $policy with ${recipe[*]}${phases[*]:+, then ${#phases[@]} more phase(s) of $smoke: ${phases[*]}} (not a policy; nothing recorded or shipped)"
 fi
-# The second phase's full command line: the recipe with its own budget, plus its other changes.
-recipe2=()
-if [[ -n "$phase2_steps" ]]; then
-  recipe2=("${recipe[@]}" "${phase2[@]}")
-  with_steps recipe2 "$phase2_steps"
-fi
+# phase_recipe K: the full command line of phase K >= 2 in the array `cmd`: the recipe with the
+# changes of phases 2..K and phase K's budget.
+phase_recipe() {
+  local k="$1" j
+  cmd=("${recipe[@]}")
+  for ((j = 0; j < k - 1; ++j)); do
+    # shellcheck disable=SC2206  # one phase's arguments, split on spaces (no value has one)
+    cmd+=(${phases[$j]})
+  done
+  with_steps cmd "${phase_steps[$((k - 2))]}"
+}
 for s in "${seeds[@]}"; do
   [[ "$s" =~ ^[0-9]+$ ]] || { echo "reproduce.sh: seed '$s' is not a non-negative integer" >&2; exit 2; }
 done
@@ -130,11 +151,17 @@ train_run() {
 
 for s in "${seeds[@]}"; do
   dir="$out/$policy/seed_$s"
-  phases=("$dir")
-  if ((${#recipe2[@]})); then
-    phases=("$dir.phase1" "$dir")
+  nphases=$((1 + ${#phases[@]}))
+  phase_dirs=("$dir")
+  if ((nphases > 1)); then
+    phase_dirs=()
+    for ((k = 1; k < nphases; ++k)); do phase_dirs+=("$dir.phase$k"); done
+    phase_dirs+=("$dir")
     train_run "$dir.phase1" "$s" "${recipe[@]}"
-    train_run "$dir" "$s" "${recipe2[@]}" --init-from "$dir.phase1/checkpoints/latest.pt"
+    for ((k = 2; k <= nphases; ++k)); do
+      phase_recipe "$k"
+      train_run "${phase_dirs[$((k - 1))]}" "$s" "${cmd[@]}" --init-from "${phase_dirs[$((k - 2))]}/checkpoints/latest.pt"
+    done
   else
     train_run "$dir" "$s" "${recipe[@]}"
   fi
@@ -147,7 +174,7 @@ for s in "${seeds[@]}"; do
       validation)   args=(--suite random --episodes 10000 --seed 7) ;;
       *)            args=(--suite "$suite") ;;
     esac
-    "$build/otter_eval" --policy "$ck" "${args[@]}" --threads 1 --no-plots --no-trajectories --out "$ev" | head -1
+    "$build/otter_eval" --policy "$ck" "${args[@]}" "${eval_args[@]}" --threads 1 --no-plots --no-trajectories --out "$ev" | head -1
   done
   # Time to >= 95 % held-out success: the permanent checkpoints in order (a two-phase recipe's
   # first phase, then its second, counted from the start of the first), each on 1000 random
@@ -156,17 +183,17 @@ for s in "${seeds[@]}"; do
     reached="not reached"
     wall0=0 step0=0
     shopt -s nullglob  # a short run may have no permanent checkpoint
-    for pi in "${!phases[@]}"; do
-      p="${phases[$pi]}"
+    for pi in "${!phase_dirs[@]}"; do
+      p="${phase_dirs[$pi]}"
       for c in "$p"/checkpoints/iter_*.pt; do
         it=$((10#$(basename "$c" .pt | sed 's/iter_//')))
         ev="$p/curve/iter_$it"
-        [[ -f "$ev/summary.json" ]] || "$build/otter_eval" --policy "$c" --suite random --seed 2 --threads 1 \
+        [[ -f "$ev/summary.json" ]] || "$build/otter_eval" --policy "$c" --suite random --seed 2 "${eval_args[@]}" --threads 1 \
           --no-plots --no-trajectories --out "$ev" >/dev/null
         ok=$(/usr/bin/python3 -c "import json,sys; print(int(json.load(open(sys.argv[1]))['success_rate'] >= 0.95))" "$ev/summary.json")
         if [[ "$ok" == 1 ]]; then
           phase=""
-          ((${#phases[@]} > 1)) && phase=", phase $((pi + 1))"
+          ((${#phase_dirs[@]} > 1)) && phase=", phase $((pi + 1))"
           reached=$(awk -F, -v it="$it" -v w0="$wall0" -v s0="$step0" -v ph="$phase" \
             'NR > 1 && $1 == it { printf "%.1f s, %d env steps, iteration %d%s", $3 + w0, $2 + s0, it, ph }' "$p/metrics.csv")
           break 2

@@ -115,3 +115,37 @@ def test_two_phase_recipe_smoke_run(tmp_path):
     assert again.returncode == 0, again.stdout + again.stderr
     assert again.stdout.count("already trained") == 2
     assert "otter_train --config" not in again.stdout
+
+
+@needs_build
+def test_robust_chain_smoke_run(tmp_path):
+    # case3_robust: six phases, each warm-started from the one before, the changes cumulative
+    # (case3_solid's two, then the conditions of issue #14, the flags and shaft speeds, dead
+    # reckoning, u_d_near = 0.15); every suite evaluated clean, `faults` under faults.
+    p = reproduce(tmp_path, "case3_robust", "4", SMOKE_STEPS="300000")
+    assert p.returncode == 0, p.stdout + p.stderr
+    root = tmp_path / "out" / "case3_robust"
+    dirs = [root / f"seed_4.phase{k}" for k in range(1, 6)] + [root / "seed_4"]
+    cfg = []
+    for d in dirs:
+        with open(d / "config.toml", "rb") as f:
+            cfg.append(tomllib.load(f))
+        assert "reached train.total_steps" in (d / "train.log").read_text(), d
+    for k, c in enumerate(cfg):
+        assert c["dock"]["collision"] == "fail" and c["ppo"]["mirror"] is True, k
+        assert c["train"]["init_from"] == ("" if k == 0 else f"{dirs[k - 1]}/checkpoints/latest.pt"), k
+        assert c["ppo"]["lr"] == (3e-4 if k == 0 else 1e-4), k
+        assert c["faults"]["enabled"] is (k >= 2), k
+        assert c["randomize"]["enabled"] is (k >= 2), k
+        assert c["sim"]["propeller"] == ("lag" if k >= 2 else "instant"), k
+        assert c["ppo"]["kernel"] == ("fused" if k >= 2 else "torch"), k
+        assert c["obs"]["valid_flags"] is (k >= 3) and c["obs"]["shaft_speeds"] is (k >= 3), k
+        assert c["obs"]["dead_reckoning"] is (k >= 4), k
+        assert c["reward"]["u_d_near"] == (0.15 if k == 5 else 0.2), k
+    ev = dirs[-1] / "eval"
+    for suite in ("thesis-7.2", "current-grid", "faults", "random", "random-fresh", "validation"):
+        c = tomllib.loads(json.loads((ev / suite / "summary.json").read_text())["config_toml"])
+        assert c["faults"]["enabled"] is (suite == "faults"), suite
+        assert c["randomize"]["enabled"] is False and c["current"]["model"] == "constant", suite
+        assert c["sim"]["propeller"] == "lag" and c["dock"]["collision"] == "fail", suite
+    assert "| case3_robust | faults | 1 |" in p.stdout
