@@ -18,6 +18,8 @@
 //   BM_EnvStepFaultsNav  BM_EnvStepFaults with the navigation through the dropouts on
 //                  (obs.dead_reckoning, obs.gnss_velocity), as models/case3_robust.pt is trained;
 //                  off (BM_EnvStepFaults) they cost nothing
+//   BM_EnvStepNav  BM_EnvStep with the navigation filter (obs.nav_filter_tau_s = 0.5 s, obs.nav_gate_m
+//                  = 1 m; §4a): its state per env and a sincos per observation; off it costs nothing
 //
 //   ./bench_env --benchmark_filter='N:4096/' --benchmark_repetitions=3
 //
@@ -88,6 +90,13 @@ void BM_EnvStepFaultsNav(benchmark::State& state) {
   step_env<DockingEnv>(state, cfg);
 }
 
+void BM_EnvStepNav(benchmark::State& state) {
+  TaskConfig cfg = bench::case3_config();
+  cfg.obs.nav_filter_tau_s = 0.5;
+  cfg.obs.nav_gate_m = 1.0;
+  step_env<DockingEnv>(state, cfg);
+}
+
 }  // namespace
 
 BENCHMARK(BM_EnvStep)
@@ -103,5 +112,6 @@ BENCHMARK(BM_EnvStepRealism)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRe
 BENCHMARK(BM_EnvStepRandomized)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 BENCHMARK(BM_EnvStepFaults)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 BENCHMARK(BM_EnvStepFaultsNav)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
+BENCHMARK(BM_EnvStepNav)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 
 BENCHMARK_MAIN();

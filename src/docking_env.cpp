@@ -64,8 +64,18 @@ struct ObsArgs {
   const float* step_obs;  // 2 n / n_max - 1 by n
   const float* sigma;     // 8 sensor sigmas
 };
+
+// The navigation filter's state of one block (obs.nav_filter_tau_s), advanced for the lanes with upd[l].
+struct NavArgs {
+  float *x, *y;                   // the position estimate [m]
+  std::int32_t* rej;              // fixes rejected in a row
+  const std::int32_t* upd;        // 1: advance this lane
+  float h, k, gate2;              // step [s], gain, gate squared [m^2] (0: none)
+  std::int32_t rej_max;           // rejections before the fix is taken as it is
+};
 }  // namespace detail
 using detail::ObsArgs;
+using detail::NavArgs;
 
 namespace {
 // Sensor noise: 4 draws per observation, each giving two normals (x, y), (psi, u), (v, r),
@@ -110,8 +120,10 @@ constexpr std::int32_t kBitDvlDropout = 1 << kFaultDvlDropout;
 
 // DR / GV: obs.dead_reckoning / obs.gnss_velocity (only with Faults), as template flags so that
 // the lane loop draws and computes nothing for them when they are off (the default).
-template <bool Noise, bool Current, bool Faults, bool DR = false, bool GV = false>
-void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultArgs* fa, float* __restrict out) {
+// Nav: obs.nav_filter_tau_s > 0 (na non-null).
+template <bool Noise, bool Current, bool Faults, bool DR = false, bool GV = false, bool Nav = false>
+void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultArgs* fa, const NavArgs* na,
+                   float* __restrict out) {
   const float* __restrict px = a.x;
   const float* __restrict py = a.y;
   const float* __restrict ppsi = a.psi;
@@ -150,6 +162,12 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
   [[maybe_unused]] const float dr_h = DR ? fa->dr_h : 0.f;
   [[maybe_unused]] const float gv_sigma = GV ? fa->gv_sigma : 0.f;
   [[maybe_unused]] constexpr std::int32_t gv_on = GV ? 1 : 0;
+  float* __restrict n_x = Nav ? na->x : nullptr;
+  float* __restrict n_y = Nav ? na->y : nullptr;
+  std::int32_t* __restrict n_rej = Nav ? na->rej : nullptr;
+  const std::int32_t* __restrict n_upd = Nav ? na->upd : nullptr;
+  [[maybe_unused]] const float nav_h = Nav ? na->h : 0.f, nav_k = Nav ? na->k : 0.f, nav_gate2 = Nav ? na->gate2 : 0.f;
+  [[maybe_unused]] const std::int32_t nav_rej_max = Nav ? na->rej_max : 0;
 #pragma omp simd
   for (int l = 0; l < kBlock; ++l) {
     float x = px[l], y = py[l], psi = ppsi[l], u = pu[l], v = pv[l], r = pr[l];
@@ -181,6 +199,7 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       }
     }
     [[maybe_unused]] float valid_pos = 1.f, valid_dvl = 1.f;
+    [[maybe_unused]] std::int32_t fix = 1;  // a GNSS fix this observation (0 in a [faults] dropout)
     if (Faults) {
       // §4a. Each outage is a two-state Markov chain over observations: onset with probability p_on
       // while valid, recovery with p_off while faulty; none begins at step 0, which starts the
@@ -260,6 +279,30 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       f_hbeta[l] = wd ? beta : hbeta;
       valid_pos = pd ? 0.f : 1.f;
       valid_dvl = dd ? 0.f : 1.f;
+      fix = 1 - pd;
+    }
+    if constexpr (Nav) {
+      // §4a navigation filter: the estimate propagated with the measured velocity and heading,
+      // then pulled towards the fix by k; a fix beyond the gate is rejected (the prediction kept)
+      // unless rej_max were rejected in a row (then taken as it is); step 0 takes the first fix.
+      float sp, cp;
+      simd::sincos(psi, sp, cp);
+      const float qx = n_x[l] + nav_h * (u * cp - v * sp), qy = n_y[l] + nav_h * (u * sp + v * cp);
+      const float dx = x - qx, dy = y - qy;
+      const std::int32_t rej0 = n_rej[l];
+      const std::int32_t far = (nav_gate2 > 0.f) & simd::gt(dx * dx + dy * dy, nav_gate2) ? 1 : 0;
+      const std::int32_t reject = fix & far & (rej0 < nav_rej_max ? 1 : 0);
+      const std::int32_t raw = (n > 0 ? 0 : 1) | (fix & far & (1 - reject));
+      const float fx = qx + nav_k * dx, fy = qy + nav_k * dy;
+      const float ex = raw ? x : (fix & (1 - reject)) ? fx : qx;
+      const float ey = raw ? y : (fix & (1 - reject)) ? fy : qy;
+      const std::int32_t rej = n > 0 ? (fix ? (reject ? rej0 + 1 : 0) : rej0) : 0;
+      x = ex;
+      y = ey;
+      const bool w = n_upd[l] != 0;
+      n_x[l] = w ? ex : n_x[l];
+      n_y[l] = w ? ey : n_y[l];
+      n_rej[l] = w ? rej : rej0;
     }
     const task::ErrorsF e = task::errors_f(t, x, y, psi);
     out[0 * kBlock + l] = e.x_t * t.inv_pos;
@@ -283,16 +326,27 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
 }
 
 // observe_lanes with faults, its navigation flags chosen at run time.
+// (The filter dead-reckons through a dropout itself: with it, obs.dead_reckoning changes nothing.)
 template <bool Noise, bool Current>
-void observe_fault_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultArgs& fa, bool dr, bool gv,
-                         float* __restrict out) {
-  if (dr) {
-    if (gv) observe_lanes<Noise, Current, true, true, true>(t, a, &fa, out);
-    else observe_lanes<Noise, Current, true, true, false>(t, a, &fa, out);
+void observe_fault_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultArgs& fa, const NavArgs* na,
+                         bool dr, bool gv, float* __restrict out) {
+  if (na != nullptr) {
+    if (gv) observe_lanes<Noise, Current, true, false, true, true>(t, a, &fa, na, out);
+    else observe_lanes<Noise, Current, true, false, false, true>(t, a, &fa, na, out);
+  } else if (dr) {
+    if (gv) observe_lanes<Noise, Current, true, true, true>(t, a, &fa, nullptr, out);
+    else observe_lanes<Noise, Current, true, true, false>(t, a, &fa, nullptr, out);
   } else {
-    if (gv) observe_lanes<Noise, Current, true, false, true>(t, a, &fa, out);
-    else observe_lanes<Noise, Current, true, false, false>(t, a, &fa, out);
+    if (gv) observe_lanes<Noise, Current, true, false, true>(t, a, &fa, nullptr, out);
+    else observe_lanes<Noise, Current, true, false, false>(t, a, &fa, nullptr, out);
   }
+}
+
+// observe_lanes without faults, with the navigation filter if na is non-null.
+template <bool Noise, bool Current>
+void observe_clean_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const NavArgs* na, float* __restrict out) {
+  if (na != nullptr) observe_lanes<Noise, Current, false, false, false, true>(t, a, nullptr, na, out);
+  else observe_lanes<Noise, Current, false>(t, a, nullptr, nullptr, out);
 }
 
 // SoA block rows -> row-major rows base.. of dst (obs_dim D), for the lanes in `mask`.
@@ -397,6 +451,14 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
     f_p_[8] = static_cast<float>(fc.pos_bias_sigma * std::sqrt(h));
     f_p_[9] = static_cast<float>(tc_.beta_center);
   }
+  // §4a navigation filter (obs.nav_filter_tau_s).
+  nav_ = cfg_.obs.nav_filter_tau_s > 0;
+  if (nav_) {
+    const double h = cfg_.sim.h;
+    nav_k_ = static_cast<float>(-std::expm1(-h / cfg_.obs.nav_filter_tau_s));
+    nav_gate2_ = static_cast<float>(cfg_.obs.nav_gate_m * cfg_.obs.nav_gate_m);
+    nav_rej_max_ = static_cast<std::int32_t>(std::ceil(1.0 / h - 1e-9));  // a second of fixes
+  }
 
   const std::size_t P = static_cast<std::size_t>(padded_);
   state_.resize(n_);
@@ -428,6 +490,10 @@ DockingEnv::DockingEnv(const TaskConfig& cfg, int num_envs, std::uint64_t seed, 
     // Every lane starts nominal (padded lanes stay so); begin_episode draws the envs' models.
     lanes_.resize(padded_);
     for (int i = 0; i < padded_; ++i) lanes_.set_lane(i, kc_, kc_.k_pos, kc_.k_neg, kc_.k_pos, kc_.k_neg);
+  }
+  if (nav_) {
+    for (auto& v : nav_pos_) v.assign(P, 0.f);
+    nav_rej_.assign(P, 0);
   }
   if (faults_) {
     f_key_.assign(P, 0);
@@ -650,12 +716,19 @@ void DockingEnv::observe_block(int b, float* out, std::uint32_t update) {
   a.step_obs = step_obs_table_.data();
   a.sigma = sigma_;
   if (!faults_) {
+    alignas(64) std::int32_t upd[kBlock];
+    NavArgs na;
+    if (nav_) {
+      for (int l = 0; l < kBlock; ++l) upd[l] = static_cast<std::int32_t>(update >> l & 1u);
+      na = nav_args(b, upd);
+    }
+    const NavArgs* pna = nav_ ? &na : nullptr;
     if (noise_) {
-      if (tc_.measured_current) observe_lanes<true, true, false>(tf_, a, nullptr, out);
-      else observe_lanes<true, false, false>(tf_, a, nullptr, out);
+      if (tc_.measured_current) observe_clean_lanes<true, true>(tf_, a, pna, out);
+      else observe_clean_lanes<true, false>(tf_, a, pna, out);
     } else {
-      if (tc_.measured_current) observe_lanes<false, true, false>(tf_, a, nullptr, out);
-      else observe_lanes<false, false, false>(tf_, a, nullptr, out);
+      if (tc_.measured_current) observe_clean_lanes<false, true>(tf_, a, pna, out);
+      else observe_clean_lanes<false, false>(tf_, a, pna, out);
     }
     if (tc_.valid_flags) {  // no faults: every measurement is valid
       const int k = tc_.valid_flag_row();
@@ -677,6 +750,20 @@ void DockingEnv::observe_block(int b, float* out, std::uint32_t update) {
       o2[l] = n2[l] * inv_n_max;
     }
   }
+}
+
+detail::NavArgs DockingEnv::nav_args(int b, const std::int32_t* upd) {
+  const std::size_t base = static_cast<std::size_t>(b) * kBlock;
+  NavArgs na;
+  na.x = nav_pos_[0].data() + base;
+  na.y = nav_pos_[1].data() + base;
+  na.rej = nav_rej_.data() + base;
+  na.upd = upd;
+  na.h = static_cast<float>(cfg_.sim.h);
+  na.k = nav_k_;
+  na.gate2 = nav_gate2_;
+  na.rej_max = nav_rej_max_;
+  return na;
 }
 
 void DockingEnv::observe_faults_block(int b, const ObsArgs& a, float* out, std::uint32_t update) {
@@ -728,12 +815,15 @@ void DockingEnv::observe_faults_block(int b, const ObsArgs& a, float* out, std::
   fa.dr_h = static_cast<float>(cfg_.sim.h);
   fa.gv_sigma = static_cast<float>(cfg_.obs.gnss_velocity_sigma);
   const bool dr = cfg_.obs.dead_reckoning, gv = cfg_.obs.gnss_velocity;
+  NavArgs na;
+  if (nav_) na = nav_args(b, upd);
+  const NavArgs* pna = nav_ ? &na : nullptr;
   if (noise_) {
-    if (tc_.measured_current) observe_fault_lanes<true, true>(tf_, a, fa, dr, gv, out);
-    else observe_fault_lanes<true, false>(tf_, a, fa, dr, gv, out);
+    if (tc_.measured_current) observe_fault_lanes<true, true>(tf_, a, fa, pna, dr, gv, out);
+    else observe_fault_lanes<true, false>(tf_, a, fa, pna, dr, gv, out);
   } else {
-    if (tc_.measured_current) observe_fault_lanes<false, true>(tf_, a, fa, dr, gv, out);
-    else observe_fault_lanes<false, false>(tf_, a, fa, dr, gv, out);
+    if (tc_.measured_current) observe_fault_lanes<false, true>(tf_, a, fa, pna, dr, gv, out);
+    else observe_fault_lanes<false, false>(tf_, a, fa, pna, dr, gv, out);
   }
   // The episodes' records (scalar; cheap next to the lanes): onsets and active observations.
   const int valid = std::min(kBlock, n_ - base);

@@ -171,6 +171,10 @@ void DockingEnv::serialize(Archive& ar) {
     ar.vec(factors_);
     ar.vec(lanes_.v);
   }
+  if (nav_) {
+    for (auto& a : nav_pos_) ar.vec(a);
+    ar.vec(nav_rej_);
+  }
   if (faults_) {
     ar.vec(f_key_);
     ar.vec(f_flags_);
@@ -260,6 +264,12 @@ std::string DockingEnv::snapshot_problem() const {
         return "an impossible model factor";
     }
     if (!all_finite(lanes_.v)) return "a non-finite per-env model constant";
+  }
+  if (nav_) {
+    for (int i = 0; i < padded_; ++i) {
+      if (!std::isfinite(nav_pos_[0][i]) || !std::isfinite(nav_pos_[1][i])) return "a non-finite navigation estimate";
+      if (nav_rej_[i] < 0 || nav_rej_[i] > nav_rej_max_) return "an impossible navigation rejection count";
+    }
   }
   if (faults_) {
     // A held or biased measurement is observed as it is: it must be finite (a fault never makes a

@@ -149,6 +149,15 @@ struct FaultConfig {
 // M8 class receiver), as an INS takes it when the DVL loses bottom lock: the true u, v plus white
 // noise of gnss_velocity_sigma per component. While the fix is lost too, the last velocity is held
 // or zeroed as dvl_dropout says. The measured current still follows dvl_dropout.
+// nav_filter_tau_s > 0: the observed position is a navigation filter's estimate, not the raw fix:
+// each step the last estimate is propagated with the measured velocity and heading (as
+// dead_reckoning does) and pulled towards the fix by k = 1 - exp(-h / nav_filter_tau_s), a
+// complementary (constant-gain) GNSS/INS filter; its white-noise standard deviation is
+// sqrt(k / (2 - k)) of the fix's. It starts from the episode's first fix; through a [faults] GNSS
+// dropout it dead-reckons (whatever dead_reckoning says). 0 (default): the raw fix.
+// nav_gate_m > 0 (with the filter): a fix farther than this from the prediction is rejected
+// (innovation gating, against [faults] outliers), unless fixes have been rejected for a second in a
+// row: then the fix is taken as it is (re-acquisition). 0: no gate.
 struct ObsConfig {
   bool measured_current = true;    // x2 (true) or x1 (false)
   bool valid_flags = false;        // append [position valid, DVL valid]
@@ -164,6 +173,8 @@ struct ObsConfig {
   bool dead_reckoning = false;     // GNSS dropout: propagate the last fix with the measured u, v, psi
   bool gnss_velocity = false;      // DVL dropout: u, v from the GNSS receiver's velocity, not held
   double gnss_velocity_sigma = 0.05;  // that velocity's white noise per component [m/s]
+  double nav_filter_tau_s = 0.0;   // position estimate's time constant [s]; 0: the raw fix
+  double nav_gate_m = 0.0;         // innovation gate [m]; 0: none
 };
 
 // [reward]: every term of §7 (table 6.2, 6.10).

@@ -36,6 +36,7 @@ namespace otter {
 
 namespace detail {
 struct ObsArgs;  // one block's observation inputs (docking_env.cpp)
+struct NavArgs;  // one block's navigation filter state (docking_env.cpp)
 }
 
 // Reward terms of §7 and the speed limit, one array each (num_envs), written every step, each as
@@ -191,6 +192,7 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   // a block observed again after autoresets passes only the new episodes' lanes).
   void observe_block(int b, float* out, std::uint32_t update);
   void observe_faults_block(int b, const detail::ObsArgs& a, float* out, std::uint32_t update);
+  detail::NavArgs nav_args(int b, const std::int32_t* upd);
   // One step of blocks [b0, b1): the phases below in order, block by block.
   void step_blocks_range(int b0, int b1, const float* actions, Scratch& s);
   // Phase 1 (§6): non-finite actions -> 0, out of range -> clipped (both counted), the normalised
@@ -274,6 +276,14 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   std::vector<std::uint32_t> final_f_flags_;
   float f_p_[10] = {};
   static const FaultRecord kNoFaults;
+  // obs.nav_filter_tau_s > 0: the navigation filter's position estimate (x, y) [m] and its count of
+  // fixes rejected in a row by the gate, padded; sized 0 when off. nav_k_: the filter's gain,
+  // nav_gate2_: the gate squared [m^2] (0: none), nav_rej_max_: rejections before re-acquisition.
+  bool nav_ = false;
+  float nav_k_ = 1.f, nav_gate2_ = 0.f;
+  std::int32_t nav_rej_max_ = 0;
+  std::array<AlignedVector<float>, 2> nav_pos_;
+  AlignedVector<std::int32_t> nav_rej_;
   AlignedVector<float> rn_table_, step_obs_table_;  // r_n and 2 n / n_max - 1 for n = 0..n_max
   std::vector<EpisodeInit> init_;
   std::vector<std::uint8_t> has_fixed_init_;
