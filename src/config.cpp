@@ -124,6 +124,7 @@ void visit_task(V&& v, C&... cs) {
   OTTER_F(obs, gnss_velocity_sigma, nonneg);
   OTTER_F(obs, nav_filter_tau_s, nonneg);
   OTTER_F(obs, nav_gate_m, nonneg);
+  OTTER_F(obs, nav_latency_comp, any);
 
   // Amplitudes are >= 0 (the formulas carry the signs); the s_* are Gaussian widths (> 0).
   OTTER_F(reward, C_ed, nonneg);
@@ -261,11 +262,11 @@ static_assert(sizeof(InitConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(CurrentConfig) == 11 * 8, "update visit_task()");
 static_assert(sizeof(SensorConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(FaultConfig) == 12 * 8, "update visit_task()");
-static_assert(sizeof(ObsConfig) == 13 * 8, "update visit_task()");  // 4 bools in padding
+static_assert(sizeof(ObsConfig) == 14 * 8, "update visit_task()");  // 6 bools in padding
 static_assert(sizeof(RewardConfig) == 24 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(RandomizeConfig) == 6 * 8, "update visit_task()");
-static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 96 + 104 + 192 + 64 + 48, "update visit_task()");
+static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 96 + 112 + 192 + 64 + 48, "update visit_task()");
 static_assert(sizeof(PPOConfig) == 296, "update visit_learner()");
 static_assert(sizeof(TrainConfig) == 88 + 32, "update visit_learner()");
 static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");

@@ -71,6 +71,7 @@ struct NavArgs {
   std::int32_t* rej;              // fixes rejected in a row
   const std::int32_t* upd;        // 1: advance this lane
   float h, k, gate2;              // step [s], gain, gate squared [m^2] (0: none)
+  float latency;                  // the fix's latency it compensates [control steps] (obs.nav_latency_comp)
   std::int32_t rej_max;           // rejections before the fix is taken as it is
 };
 }  // namespace detail
@@ -168,6 +169,7 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
   const std::int32_t* __restrict n_upd = Nav ? na->upd : nullptr;
   [[maybe_unused]] const float nav_h = Nav ? na->h : 0.f, nav_k = Nav ? na->k : 0.f, nav_gate2 = Nav ? na->gate2 : 0.f;
   [[maybe_unused]] const std::int32_t nav_rej_max = Nav ? na->rej_max : 0;
+  [[maybe_unused]] const float nav_lat = Nav ? na->latency : 0.f;
 #pragma omp simd
   for (int l = 0; l < kBlock; ++l) {
     float x = px[l], y = py[l], psi = ppsi[l], u = pu[l], v = pv[l], r = pr[l];
@@ -285,9 +287,14 @@ void observe_lanes(const task::TaskConstantsF& t, const ObsArgs& a, const FaultA
       // §4a navigation filter: the estimate propagated with the measured velocity and heading,
       // then pulled towards the fix by k; a fix beyond the gate is rejected (the prediction kept)
       // unless rej_max were rejected in a row (then taken as it is); step 0 takes the first fix.
+      // The fix is first moved forward over its latency, min(n, L) steps of the measured velocity.
       float sp, cp;
       simd::sincos(psi, sp, cp);
-      const float qx = n_x[l] + nav_h * (u * cp - v * sp), qy = n_y[l] + nav_h * (u * sp + v * cp);
+      const float mx = nav_h * (u * cp - v * sp), my = nav_h * (u * sp + v * cp);
+      const float fn = static_cast<float>(n), lat = simd::lt(fn, nav_lat) ? fn : nav_lat;
+      x += lat * mx;
+      y += lat * my;
+      const float qx = n_x[l] + mx, qy = n_y[l] + my;
       const float dx = x - qx, dy = y - qy;
       const std::int32_t rej0 = n_rej[l];
       const std::int32_t far = (nav_gate2 > 0.f) & simd::gt(dx * dx + dy * dy, nav_gate2) ? 1 : 0;
@@ -763,6 +770,7 @@ detail::NavArgs DockingEnv::nav_args(int b, const std::int32_t* upd) {
   na.k = nav_k_;
   na.gate2 = nav_gate2_;
   na.rej_max = nav_rej_max_;
+  na.latency = cfg_.obs.nav_latency_comp ? static_cast<float>(f_delay_) : 0.f;  // f_delay_: 0 without faults
   return na;
 }
 

@@ -1,7 +1,7 @@
 // The navigation filter (obs.nav_filter_tau_s, obs.nav_gate_m; docs/docking-task.md §4a): it
 // changes the observed position only, takes the noise of the fix down by sqrt(k / (2 - k)) without
 // lagging a moving vessel, dead-reckons through a GNSS dropout, rejects outliers beyond its gate,
-// re-acquires the fix after a second of rejections, is deterministic over threads and snapshots,
+// re-acquires the fix after a second of rejections, compensates the fix's latency, is deterministic over threads and snapshots,
 // and its keys are checked.
 #include <gtest/gtest.h>
 
@@ -243,6 +243,47 @@ TEST(NavFilter, ReacquiresTheFixAfterASecondOfRejections) {
   EXPECT_LT(settled_max, 1.5 * trail) << "from 1.05 s after a dropout";
 }
 
+// A fix 2 steps old trails a vessel at 1 m/s by 0.1 m; moved forward over the receiver's latency
+// (obs.nav_latency_comp, faults.pos_delay_steps = 2), the estimate is back on the vessel. Without
+// faults there is no latency, and the key changes nothing.
+TEST(NavFilter, CompensatesTheFixLatency) {
+  double along[2];
+  for (int lat = 0; lat < 2; ++lat) {
+    TaskConfig c = quiet_faults();
+    c.faults.pos_delay_steps = 2;
+    c.obs.nav_filter_tau_s = 0.5;
+    c.obs.nav_latency_comp = lat == 1;
+    const int n = 16, T = 1200;
+    UnderWay w(c, n, 37);
+    double sum = 0;
+    long cnt = 0;
+    for (int k = 1; k <= T; ++k) {
+      w.step();
+      if (k < 100) continue;
+      for (int i = 0; i < n; ++i) {
+        double ex, ey;
+        w.error(i, ex, ey);
+        const VesselState s = w.env.true_state(i);
+        sum += ex * std::cos(s.eta[5]) + ey * std::sin(s.eta[5]);
+        ++cnt;
+      }
+    }
+    along[lat] = sum / cnt;
+  }
+  EXPECT_LT(along[0], -0.07) << "the delayed fix trails [m]";
+  EXPECT_LT(std::abs(along[1]), 0.005) << "compensated [m]";
+  TaskConfig off = base();
+  off.obs.nav_filter_tau_s = 0.5;
+  TaskConfig on = off;
+  on.obs.nav_latency_comp = true;
+  UnderWay a(off, 8, 41), b(on, 8, 41);
+  for (int k = 0; k < 200; ++k) {
+    ASSERT_EQ(std::memcmp(a.env.obs(), b.env.obs(), sizeof(float) * 8 * a.env.obs_dim()), 0) << "step " << k;
+    a.step();
+    b.step();
+  }
+}
+
 TEST(NavFilter, DeterministicAcrossThreadsAndSnapshots) {
   TaskConfig c;
   c.faults.enabled = true;
@@ -254,6 +295,8 @@ TEST(NavFilter, DeterministicAcrossThreadsAndSnapshots) {
   c.obs.valid_flags = true;
   c.obs.nav_filter_tau_s = 0.3;
   c.obs.nav_gate_m = 1.0;
+  c.faults.pos_delay_steps = 2;
+  c.obs.nav_latency_comp = true;
   for (bool faults : {true, false}) {
     TaskConfig d = c;
     d.faults.enabled = faults;
@@ -302,8 +345,10 @@ TEST(NavFilter, ConfigErrorsNameTheKey) {
   expect_error("[obs]\nnav_filter_tau_s = true\n", "obs.nav_filter_tau_s");
   expect_error("[obs]\nnav_gate_m = -1.0\n", "obs.nav_gate_m");
   expect_error("[obs]\nnav_gate_m = nan\n", "obs.nav_gate_m");
-  const TaskConfig c = parse_task_config("[obs]\nnav_filter_tau_s = 0.5\nnav_gate_m = 1.0\n", "t.toml");
+  expect_error("[obs]\nnav_latency_comp = 2\n", "obs.nav_latency_comp");
+  const TaskConfig c = parse_task_config("[obs]\nnav_filter_tau_s = 0.5\nnav_gate_m = 1.0\nnav_latency_comp = true\n", "t.toml");
   EXPECT_EQ(c.obs.nav_filter_tau_s, 0.5);
+  EXPECT_TRUE(c.obs.nav_latency_comp);
   EXPECT_EQ(c.obs.nav_gate_m, 1.0);
   EXPECT_EQ(parse_task_config(to_toml(c), "again"), c);
 }

@@ -158,6 +158,9 @@ struct FaultConfig {
 // nav_gate_m > 0 (with the filter): a fix farther than this from the prediction is rejected
 // (innovation gating, against [faults] outliers), unless fixes have been rejected for a second in a
 // row: then the fix is taken as it is (re-acquisition). 0: no gate.
+// nav_latency_comp = true (with the filter): the navigation knows its receiver's latency (a data
+// sheet gives it), faults.pos_delay_steps = L with [faults] on (none without), and moves each fix
+// forward by h min(n, L) R(psi) [u, v], L steps of the measured velocity, before it uses it.
 struct ObsConfig {
   bool measured_current = true;    // x2 (true) or x1 (false)
   bool valid_flags = false;        // append [position valid, DVL valid]
@@ -175,6 +178,7 @@ struct ObsConfig {
   double gnss_velocity_sigma = 0.05;  // that velocity's white noise per component [m/s]
   double nav_filter_tau_s = 0.0;   // position estimate's time constant [s]; 0: the raw fix
   double nav_gate_m = 0.0;         // innovation gate [m]; 0: none
+  bool nav_latency_comp = false;   // the filter moves each fix forward over the receiver's latency
 };
 
 // [reward]: every term of §7 (table 6.2, 6.10).
