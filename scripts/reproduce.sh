@@ -7,7 +7,7 @@
 #
 # Per seed: otter_train with the recipe into $OUT/POLICY/seed_S (skipped when that run already
 # finished; an interrupted run with a checkpoint is resumed bit for bit; case3_solid trains in two
-# phases, case3_robust in six, phase k in $OUT/POLICY/seed_S.phaseK and the last in
+# phases, case3_robust in seven, phase k in $OUT/POLICY/seed_S.phaseK and the last in
 # $OUT/POLICY/seed_S, each warm-started from the one before's final checkpoint with a fresh
 # optimiser), then deterministic
 # otter_eval of its final checkpoint on the policy's thesis suite,
@@ -54,8 +54,10 @@ phases=() phase_steps=() eval_args=()
 # case3_robust (docs/training.md, "A robust policy from the clean one" and "Navigation through the
 # dropouts"): case3_solid's two phases, then every condition of issue #14 on (e1), the validity
 # flags and shaft speeds observed (e3), dead reckoning (e7), a desired speed of 0.15 m/s at the
-# dock (f1). Those four were trained with the fused kernels. Evaluated clean (faults, the
-# randomised model and the varying current off, the propeller lag kept), and under faults.
+# dock (f1), the navigation filter and current directions widened to 105-255 deg (n3). Those five
+# were trained with the fused kernels. Evaluated clean (faults, the randomised model and the
+# varying current off, the propeller lag kept), and under faults; the random draws' directions are
+# the tables' 120-240 deg.
 robust_on='--set faults.enabled=true --set current.model="gauss-markov" --set randomize.enabled=true --set sim.propeller="lag" --set ppo.kernel="fused"'
 case "$policy" in
   case1)         recipe=(--config configs/case1.toml --total-steps 300000000);         suites=(thesis-7.1 random) ;;
@@ -66,9 +68,11 @@ case "$policy" in
                  phases=("--set ppo.lr=1e-4") phase_steps=(100000000);                     suites=(thesis-7.2 current-grid random) ;;
   case3_robust)  recipe=(--config configs/case3_dvl.toml --total-steps 200000000 --set ppo.ent_coef=0.005 --set 'dock.collision="fail"' --set dock.berth_docks=true --set current.speed_max=0.6 --set ppo.mirror=true)
                  phases=("--set ppo.lr=1e-4" "$robust_on" "--set obs.valid_flags=true --set obs.shaft_speeds=true"
-                         "--set obs.dead_reckoning=true" "--set reward.u_d_near=0.15")
-                 phase_steps=(100000000 100000000 100000000 100000000 100000000)
-                 eval_args=(--set faults.enabled=false --set randomize.enabled=false --set 'current.model="constant"')
+                         "--set obs.dead_reckoning=true" "--set reward.u_d_near=0.15"
+                         "--set obs.nav_filter_tau_s=0.5 --set obs.nav_gate_m=1.0 --set current.dir_min_deg=105 --set current.dir_max_deg=255")
+                 phase_steps=(100000000 100000000 100000000 100000000 100000000 100000000)
+                 eval_args=(--set faults.enabled=false --set randomize.enabled=false --set 'current.model="constant"'
+                            --set current.dir_min_deg=120 --set current.dir_max_deg=240)
                  suites=(thesis-7.2 current-grid faults random) ;;
   case1_td3)     recipe=(--config configs/case1.toml --algo td3 --total-steps 20000000);  suites=(thesis-7.1 random) ;;
   case1_ddpg)    recipe=(--config configs/case1.toml --algo ddpg --total-steps 20000000); suites=(thesis-7.1 random) ;;

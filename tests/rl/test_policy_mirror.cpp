@@ -289,8 +289,9 @@ TEST(PolicyMirror, ShippedSolidDockPolicyDocksTable72) {
 
 // The shipped robust policy (models/case3_robust.pt, docs/training.md, #14 item 6): trained with
 // the faults, the varying current, the randomised model and propeller lag on, the validity flags
-// and shaft speeds observed, dead reckoning through GNSS dropouts, the dock solid; with those
-// conditions off but the lag kept it docks table 7.2 as the README says (43/46).
+// and shaft speeds observed, the position from the navigation filter, current directions widened
+// beyond the tables' 120-240 deg, the dock solid; with those conditions off but the lag kept it
+// docks table 7.2 as the README says (46/46).
 TEST(PolicyMirror, ShippedRobustPolicyDocksTable72WithLag) {
   const std::string path = std::string(OTTER_SOURCE_DIR) + "/models/case3_robust.pt";
   if (!std::ifstream(path).good()) GTEST_SKIP() << "models/case3_robust.pt is not in this tree";
@@ -304,9 +305,13 @@ TEST(PolicyMirror, ShippedRobustPolicyDocksTable72WithLag) {
   EXPECT_TRUE(cfg.task.obs.valid_flags);
   EXPECT_TRUE(cfg.task.obs.shaft_speeds);
   EXPECT_TRUE(cfg.task.obs.dead_reckoning);
+  EXPECT_EQ(cfg.task.obs.nav_filter_tau_s, 0.5);
+  EXPECT_EQ(cfg.task.obs.nav_gate_m, 1.0);
+  EXPECT_LT(cfg.task.current.dir_min_deg, 120.0);
+  EXPECT_GT(cfg.task.current.dir_max_deg, 240.0);
   ASSERT_EQ(cfg.task.dock.collision, CollisionMode::fail);
   cfg.task.faults.enabled = false;
   cfg.task.randomize.enabled = false;
   cfg.task.current.model = CurrentModel::constant;
-  expect_docks_table72(cfg.task, *policy, 43);
+  expect_docks_table72(cfg.task, *policy);
 }

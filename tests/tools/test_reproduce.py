@@ -119,13 +119,14 @@ def test_two_phase_recipe_smoke_run(tmp_path):
 
 @needs_build
 def test_robust_chain_smoke_run(tmp_path):
-    # case3_robust: six phases, each warm-started from the one before, the changes cumulative
+    # case3_robust: seven phases, each warm-started from the one before, the changes cumulative
     # (case3_solid's two, then the conditions of issue #14, the flags and shaft speeds, dead
-    # reckoning, u_d_near = 0.15); every suite evaluated clean, `faults` under faults.
+    # reckoning, u_d_near = 0.15, the navigation filter with wider current directions); every
+    # suite evaluated clean, `faults` under faults, the random draws at the tables' directions.
     p = reproduce(tmp_path, "case3_robust", "4", SMOKE_STEPS="300000")
     assert p.returncode == 0, p.stdout + p.stderr
     root = tmp_path / "out" / "case3_robust"
-    dirs = [root / f"seed_4.phase{k}" for k in range(1, 6)] + [root / "seed_4"]
+    dirs = [root / f"seed_4.phase{k}" for k in range(1, 7)] + [root / "seed_4"]
     cfg = []
     for d in dirs:
         with open(d / "config.toml", "rb") as f:
@@ -141,11 +142,14 @@ def test_robust_chain_smoke_run(tmp_path):
         assert c["ppo"]["kernel"] == ("fused" if k >= 2 else "torch"), k
         assert c["obs"]["valid_flags"] is (k >= 3) and c["obs"]["shaft_speeds"] is (k >= 3), k
         assert c["obs"]["dead_reckoning"] is (k >= 4), k
-        assert c["reward"]["u_d_near"] == (0.15 if k == 5 else 0.2), k
+        assert c["reward"]["u_d_near"] == (0.15 if k >= 5 else 0.2), k
+        assert c["obs"]["nav_filter_tau_s"] == (0.5 if k == 6 else 0.0), k
+        assert (c["current"]["dir_min_deg"], c["current"]["dir_max_deg"]) == ((105.0, 255.0) if k == 6 else (120.0, 240.0)), k
     ev = dirs[-1] / "eval"
     for suite in ("thesis-7.2", "current-grid", "faults", "random", "random-fresh", "validation"):
         c = tomllib.loads(json.loads((ev / suite / "summary.json").read_text())["config_toml"])
         assert c["faults"]["enabled"] is (suite == "faults"), suite
         assert c["randomize"]["enabled"] is False and c["current"]["model"] == "constant", suite
         assert c["sim"]["propeller"] == "lag" and c["dock"]["collision"] == "fail", suite
+        assert (c["current"]["dir_min_deg"], c["current"]["dir_max_deg"]) == (120.0, 240.0), suite
     assert "| case3_robust | faults | 1 |" in p.stdout
