@@ -13,6 +13,7 @@
 #include "otter/docking_env.hpp"
 #include "otter/rng.hpp"
 #include "otter_paths.hpp"
+#include "test_util.hpp"
 
 using namespace otter;
 
@@ -35,13 +36,7 @@ TaskConfig base() {
 // Faults on with every kind at zero (the tests switch on the ones they need).
 TaskConfig quiet_faults() {
   TaskConfig c = base();
-  c.faults.enabled = true;
-  c.faults.pos_dropout_rate = 0;
-  c.faults.pos_outlier_prob = 0;
-  c.faults.pos_bias_sigma = 0;
-  c.faults.pos_delay_steps = 0;
-  c.faults.psi_freeze_rate = 0;
-  c.faults.dvl_dropout_rate = 0;
+  test_util::faults_on_all_zero(c.faults);
   c.obs.valid_flags = true;
   return c;
 }
@@ -332,12 +327,8 @@ TEST(NavFilter, DeterministicAcrossThreadsAndSnapshots) {
 
 TEST(NavFilter, ConfigErrorsNameTheKey) {
   auto expect_error = [](const std::string& text, const std::string& key) {
-    try {
-      parse_task_config(text, "t.toml");
-      ADD_FAILURE() << "no error for " << text;
-    } catch (const ConfigError& e) {
-      EXPECT_NE(std::string(e.what()).find(key), std::string::npos) << e.what();
-    }
+    const std::string m = test_util::task_config_error(text);
+    EXPECT_NE(m.find(key), std::string::npos) << text << ": " << m;
   };
   expect_error("[obs]\nnav_filter_tau_s = -0.5\n", "obs.nav_filter_tau_s");
   expect_error("[obs]\nnav_filter_tau_s = nan\n", "obs.nav_filter_tau_s");

@@ -15,6 +15,7 @@
 #include "otter/eval/suite.hpp"
 #include "otter/rng.hpp"
 #include "otter_paths.hpp"
+#include "test_util.hpp"
 
 using namespace otter;
 
@@ -27,13 +28,7 @@ TaskConfig quiet(double h = 0.05) {
   TaskConfig c;
   c.sim.h = h;
   c.sim.max_steps = 100000;
-  c.faults.enabled = true;
-  c.faults.pos_dropout_rate = 0;
-  c.faults.pos_outlier_prob = 0;
-  c.faults.pos_bias_sigma = 0;
-  c.faults.pos_delay_steps = 0;
-  c.faults.psi_freeze_rate = 0;
-  c.faults.dvl_dropout_rate = 0;
+  test_util::faults_on_all_zero(c.faults);
   c.obs.valid_flags = true;
   // A large world: a vessel left with zero thrust creeps ahead (its trim pitch gives a little
   // surge force), so the parked vessels of the long runs start far from every boundary.
@@ -681,12 +676,8 @@ TEST(SensorFaults, FaultsSuiteIsTheCurrentGridUnderFaults) {
 // Every new key is checked, and the error names it.
 TEST(SensorFaults, ConfigErrorsNameTheKey) {
   auto expect_error = [](const std::string& text, const std::string& key) {
-    try {
-      parse_task_config(text, "t.toml");
-      ADD_FAILURE() << "no error for " << text;
-    } catch (const ConfigError& e) {
-      EXPECT_NE(std::string(e.what()).find(key), std::string::npos) << e.what();
-    }
+    const std::string m = test_util::task_config_error(text);
+    EXPECT_NE(m.find(key), std::string::npos) << text << ": " << m;
   };
   expect_error("[faults]\npos_outlier_prob = 1.5\n", "faults.pos_outlier_prob");
   expect_error("[faults]\npos_outlier_prob = -0.1\n", "faults.pos_outlier_prob");

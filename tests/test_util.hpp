@@ -25,6 +25,27 @@ inline std::string override_error(const std::string& set, RunConfig base = RunCo
   return "no error";
 }
 
+// The message of the ConfigError that the task config `toml` raises, or "no error".
+inline std::string task_config_error(const std::string& toml) {
+  try {
+    parse_task_config(toml, "t.toml");
+  } catch (const ConfigError& e) {
+    return e.what();
+  }
+  return "no error";
+}
+
+// [faults] on with every kind at zero (the tests switch on the kinds they look at).
+inline void faults_on_all_zero(FaultConfig& f) {
+  f.enabled = true;
+  f.pos_dropout_rate = 0;
+  f.pos_outlier_prob = 0;
+  f.pos_bias_sigma = 0;
+  f.pos_delay_steps = 0;
+  f.psi_freeze_rate = 0;
+  f.dvl_dropout_rate = 0;
+}
+
 // A fresh, empty directory <tmp>/<prefix>_<name>_<pid>.
 inline std::filesystem::path fresh_temp_dir(const std::string& prefix, const std::string& name) {
   auto d = std::filesystem::temp_directory_path() / (prefix + "_" + name + "_" + std::to_string(::getpid()));
