@@ -344,7 +344,10 @@ if(OTTER_BUILD_TESTS)
     add_test(NAME tools.results COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider
              ${CMAKE_CURRENT_SOURCE_DIR}/tests/tools)
     if(OTTER_WITH_TORCH)
-      set_tests_properties(tools.results PROPERTIES TIMEOUT 900 ENVIRONMENT "OTTER_BUILD_DIR=${CMAKE_BINARY_DIR}")
+      # OTTER_SANITIZE: the sanitizer build's list (empty otherwise), so that the longest smoke run
+      # (the seven phases of case3_robust, about 10 min under ASan) runs in the normal build only.
+      set_tests_properties(tools.results PROPERTIES TIMEOUT 900
+                           ENVIRONMENT "OTTER_BUILD_DIR=${CMAKE_BINARY_DIR};OTTER_SANITIZE=${OTTER_SANITIZE}")
     endif()
   endif()
 endif()

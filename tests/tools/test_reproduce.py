@@ -118,6 +118,8 @@ def test_two_phase_recipe_smoke_run(tmp_path):
 
 
 @needs_build
+@pytest.mark.skipif(bool(os.environ.get("OTTER_SANITIZE")),
+                    reason="seven training phases take about 10 min under the sanitizers; the two-phase run covers the code")
 def test_robust_chain_smoke_run(tmp_path):
     # case3_robust: seven phases, each warm-started from the one before, the changes cumulative
     # (case3_solid's two, then the conditions of issue #14, the flags and shaft speeds, dead
