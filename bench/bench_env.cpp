@@ -20,12 +20,16 @@
 //                  off (BM_EnvStepFaults) they cost nothing
 //   BM_EnvStepNav  BM_EnvStep with the navigation filter (obs.nav_filter_tau_s = 0.5 s, obs.nav_gate_m
 //                  = 1 m; §4a): its state per env and a sincos per observation; off it costs nothing
+//   BM_EnvStepFaultsTrueObs  BM_EnvStepFaults with the navigation filter and the true-state
+//                  observation of an asymmetric critic (ppo.asymmetric_critic): a second,
+//                  noise-free observation pass; compare with BM_EnvStepFaults (filter only: + Nav)
 //
 //   ./bench_env --benchmark_filter='N:4096/' --benchmark_repetitions=3
 //
 // Actions: a pool of counter-based random actions in [-1, 1] (rng.hpp, purpose kPolicy), cycled.
 #include <benchmark/benchmark.h>
 
+#include <type_traits>
 #include <vector>
 
 #include "aos_env.hpp"
@@ -41,9 +45,10 @@ constexpr std::uint64_t kSeed = 12345;
 
 // One env type's step at N envs x threads; Env(config, n, seed, threads) as DockingEnv.
 template <class Env>
-void step_env(benchmark::State& state, const TaskConfig& cfg = bench::case3_config()) {
+void step_env(benchmark::State& state, const TaskConfig& cfg = bench::case3_config(), bool true_obs = false) {
   const int n = static_cast<int>(state.range(0)), threads = static_cast<int>(state.range(1));
   Env env(cfg, n, kSeed, threads);
+  if constexpr (std::is_same_v<Env, DockingEnv>) env.enable_true_obs(true_obs);
   const auto pool = bench::action_pool(n, kPool, kSeed);
   std::int64_t it = 0, episodes = 0;
   for (auto _ : state) {
@@ -97,6 +102,17 @@ void BM_EnvStepNav(benchmark::State& state) {
   step_env<DockingEnv>(state, cfg);
 }
 
+// The asymmetric critic's input as models/case3_robust.pt's recipe trains with it: faults and the
+// navigation filter on, plus the true-state observation (ppo.asymmetric_critic).
+void BM_EnvStepFaultsTrueObs(benchmark::State& state) {
+  TaskConfig cfg = bench::case3_config();
+  cfg.faults.enabled = true;
+  cfg.obs.valid_flags = true;
+  cfg.obs.nav_filter_tau_s = 0.5;
+  cfg.obs.nav_gate_m = 1.0;
+  step_env<DockingEnv>(state, cfg, true);
+}
+
 }  // namespace
 
 BENCHMARK(BM_EnvStep)
@@ -113,5 +129,6 @@ BENCHMARK(BM_EnvStepRandomized)->ArgNames({"N", "threads"})->Args({4096, 1})->Us
 BENCHMARK(BM_EnvStepFaults)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 BENCHMARK(BM_EnvStepFaultsNav)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 BENCHMARK(BM_EnvStepNav)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
+BENCHMARK(BM_EnvStepFaultsTrueObs)->ArgNames({"N", "threads"})->Args({4096, 1})->UseRealTime();
 
 BENCHMARK_MAIN();

@@ -202,6 +202,7 @@ void visit_learner(V&& v, C&... cs) {
   OTTER_F(ppo, smooth_coef, nonneg);
   OTTER_F(ppo, smooth_spatial_coef, nonneg);
   OTTER_F(ppo, smooth_spatial_sigma, positive);
+  OTTER_F(ppo, asymmetric_critic, any);
 
   OTTER_F(train, algo, algo);
   OTTER_F(train, envs, nonneg);
@@ -267,7 +268,7 @@ static_assert(sizeof(RewardConfig) == 24 * 8, "update visit_task()");
 static_assert(sizeof(DockConfig) == 8 * 8, "update visit_task()");
 static_assert(sizeof(RandomizeConfig) == 6 * 8, "update visit_task()");
 static_assert(sizeof(TaskConfig) == 32 + 24 + 56 + 64 + 88 + 64 + 96 + 112 + 192 + 64 + 48, "update visit_task()");
-static_assert(sizeof(PPOConfig) == 296, "update visit_learner()");
+static_assert(sizeof(PPOConfig) == 304, "update visit_learner()");
 static_assert(sizeof(TrainConfig) == 88 + 32, "update visit_learner()");
 static_assert(sizeof(OffPolicyConfig) == 280, "update visit_learner()");
 #endif

@@ -622,6 +622,24 @@ void DockingEnv::reset(std::uint64_t seed) {
     observe_block(b, soa, (1u << kBlock) - 1);
     write_rows(soa, b, (1u << kBlock) - 1, obs_.data());
   }
+  observe_true_all();
+}
+
+void DockingEnv::enable_true_obs(bool on) {
+  true_obs_on_ = on;
+  const std::size_t size = on ? static_cast<std::size_t>(padded_) * obs_dim_ : 0;
+  true_obs_.assign(size, 0.f);
+  final_true_obs_.assign(size, 0.f);
+  observe_true_all();
+}
+
+void DockingEnv::observe_true_all() {
+  if (!true_obs_on_) return;
+  alignas(64) float soa[kMaxObs * kBlock];
+  for (int b = 0; b < state_.blocks(); ++b) {
+    observe_true_block(b, soa);
+    write_rows(soa, b, (1u << kBlock) - 1, true_obs_.data());
+  }
 }
 
 void DockingEnv::begin_episode(int i) {
@@ -707,7 +725,7 @@ void DockingEnv::begin_episode(int i) {
   e_d_prev_[i] = task::errors_f(tf_, state_.eta[0][i], state_.eta[1][i], state_.eta[5][i]).e_d;
 }
 
-void DockingEnv::observe_block(int b, float* out, std::uint32_t update) {
+ObsArgs DockingEnv::obs_args(int b) const {
   const int base = b * kBlock;
   ObsArgs a;
   a.x = state_.eta[0].data() + base;
@@ -722,6 +740,11 @@ void DockingEnv::observe_block(int b, float* out, std::uint32_t update) {
   a.key = noise_key_.data() + base;
   a.step_obs = step_obs_table_.data();
   a.sigma = sigma_;
+  return a;
+}
+
+void DockingEnv::observe_block(int b, float* out, std::uint32_t update) {
+  const ObsArgs a = obs_args(b);
   if (!faults_) {
     alignas(64) std::int32_t upd[kBlock];
     NavArgs na;
@@ -744,6 +767,22 @@ void DockingEnv::observe_block(int b, float* out, std::uint32_t update) {
   } else {
     observe_faults_block(b, a, out, update);
   }
+  shaft_speed_rows(b, out);
+}
+
+void DockingEnv::observe_true_block(int b, float* out) const {
+  const ObsArgs a = obs_args(b);
+  if (tc_.measured_current) observe_clean_lanes<false, true>(tf_, a, nullptr, out);
+  else observe_clean_lanes<false, false>(tf_, a, nullptr, out);
+  if (tc_.valid_flags) {
+    const int k = tc_.valid_flag_row();
+    std::fill(out + k * kBlock, out + (k + 2) * kBlock, 1.f);
+  }
+  shaft_speed_rows(b, out);
+}
+
+void DockingEnv::shaft_speed_rows(int b, float* out) const {
+  const int base = b * kBlock;
   if (tc_.shaft_speeds) {
     // §5 obs.shaft_speeds: the propeller state over n_max, exact (no sensor noise).
     const float inv_n_max = 1.0f / kc_.n_max;
@@ -1103,6 +1142,10 @@ void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch
     } else {
       observe_block(b, s.obs, (1u << kBlock) - 1);
       write_rows(s.obs, b, (1u << kBlock) - 1, obs_.data());
+      if (true_obs_on_) {
+        observe_true_block(b, s.obs);
+        write_rows(s.obs, b, (1u << kBlock) - 1, true_obs_.data());
+      }
     }
     publish_block(b, s);
   }
@@ -1136,16 +1179,26 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
     if (s.flag[l] & kFlagEnded) {
       ended |= 1u << l;
       // A diverged env's final observation is its last finite one, still in obs row i.
-      if (s.out[l] == kOutDiverged) std::copy_n(obs_.data() + i * D, D, final_obs_.data() + i * D);
+      if (s.out[l] == kOutDiverged) {
+        std::copy_n(obs_.data() + i * D, D, final_obs_.data() + i * D);
+        if (true_obs_on_) std::copy_n(true_obs_.data() + i * D, D, final_true_obs_.data() + i * D);
+      }
     }
   }
   observe_block(b, s.obs, (1u << kBlock) - 1);
   write_rows(s.obs, b, (1u << kBlock) - 1, obs_.data());
+  if (true_obs_on_) {
+    observe_true_block(b, s.obs);
+    write_rows(s.obs, b, (1u << kBlock) - 1, true_obs_.data());
+  }
   if (!ended) return;
   for (int l = 0; l < kBlock; ++l) {
     if (!(ended >> l & 1u)) continue;
     const int i = base + l;
-    if (s.out[l] != kOutDiverged) std::copy_n(obs_.data() + i * D, D, final_obs_.data() + i * D);
+    if (s.out[l] != kOutDiverged) {
+      std::copy_n(obs_.data() + i * D, D, final_obs_.data() + i * D);
+      if (true_obs_on_) std::copy_n(true_obs_.data() + i * D, D, final_true_obs_.data() + i * D);
+    }
     ended_[i] = EpisodeStats{i, episode_[i], ret_[i], steps_[i], s.out[l] == kOutDocked, static_cast<std::uint8_t>(s.out[l])};
     final_state_[i] = state_.vessel(i);
     final_command_[i] = {state_.n_cmd[0][i], state_.n_cmd[1][i]};
@@ -1162,6 +1215,10 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
   // the other lanes' advanced above).
   observe_block(b, s.obs, ended);
   write_rows(s.obs, b, ended, obs_.data());
+  if (true_obs_on_) {
+    observe_true_block(b, s.obs);
+    write_rows(s.obs, b, ended, true_obs_.data());
+  }
 }
 
 void DockingEnv::step(const float* actions, std::size_t count) {

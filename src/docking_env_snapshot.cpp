@@ -310,6 +310,7 @@ void DockingEnv::load_state(const std::string& bytes) {
     serialize(restore);
     bad(problem);
   }
+  observe_true_all();  // a function of the loaded state (not in the snapshot)
 }
 
 }  // namespace otter

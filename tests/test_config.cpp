@@ -385,6 +385,7 @@ TEST(Validation, EachRuleNamesItsKeyAndLine) {
       {"[ppo]\nsmooth_coef = -0.1", "ppo.smooth_coef"},
       {"[ppo]\nsmooth_spatial_coef = nan", "ppo.smooth_spatial_coef"},
       {"[ppo]\nsmooth_spatial_sigma = 0", "ppo.smooth_spatial_sigma"},
+      {"[ppo]\nasymmetric_critic = 1", "ppo.asymmetric_critic"},
       {"[train]\nenvs = -1", "train.envs"},
       {"[train]\ntotal_steps = -1", "train.total_steps"},
       {"[train]\nminutes = -1", "train.minutes"},

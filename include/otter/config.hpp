@@ -323,6 +323,11 @@ struct PPOConfig {
   // from step to step. One more actor pass. 0 = off.
   double smooth_spatial_coef = 0.0;
   double smooth_spatial_sigma = 0.05;  // [normalised observation units]
+  // Asymmetric actor-critic (Pinto et al. 2018): the value network sees the observation of the true
+  // state (VecEnv::true_obs: obs's layout with no sensor noise, faults or navigation filter, validity
+  // flags 1), normalised with the observations' statistics; the policy sees what it always sees.
+  // Training only: the critic is not used at evaluation. Costs a second observation pass per step.
+  bool asymmetric_critic = false;
 };
 
 // [ddpg] and [td3]: the off-policy learners (train/include/otter_rl/offpolicy.hpp). One struct for

@@ -104,6 +104,14 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   const std::uint8_t* truncated() const override { return truncated_.data(); }
   const std::vector<EpisodeStats>& finished() const override { return finished_; }
 
+  // The observation of the true state (VecEnv::true_obs, for an asymmetric critic): obs()'s layout,
+  // computed from the true state and current with no sensor noise, no faults and no navigation
+  // filter, validity flags 1, shaft speeds as in obs(). Off (nullptr) until enabled; then reset(),
+  // step() and load_state() write it, at the cost of a second, noise-free observation pass.
+  void enable_true_obs(bool on) override;
+  const float* true_obs() const override { return true_obs_on_ ? true_obs_.data() : nullptr; }
+  const float* final_true_obs() const override { return true_obs_on_ ? final_true_obs_.data() : nullptr; }
+
   // Each reward term of the last step (num_envs floats), see RewardTerm.
   const float* reward_term(int term) const { return terms_[term].data(); }
   // Outcome of the episode that ended in the last step (running if it did not end), num_envs.
@@ -192,6 +200,12 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   // a block observed again after autoresets passes only the new episodes' lanes).
   void observe_block(int b, float* out, std::uint32_t update);
   void observe_faults_block(int b, const detail::ObsArgs& a, float* out, std::uint32_t update);
+  detail::ObsArgs obs_args(int b) const;  // block b's true state, current, step counts and noise keys
+  // enable_true_obs(): block b's true-state observation (rows obs_dim x kBlock), and all blocks'
+  // into true_obs_ (nothing while off).
+  void observe_true_block(int b, float* out) const;
+  void observe_true_all();
+  void shaft_speed_rows(int b, float* out) const;  // obs.shaft_speeds rows of block b, if on
   detail::NavArgs nav_args(int b, const std::int32_t* upd);
   // One step of blocks [b0, b1): the phases below in order, block by block.
   void step_blocks_range(int b0, int b1, const float* actions, Scratch& s);
@@ -231,6 +245,8 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   // Per-env arrays are padded to whole blocks (padded_ entries) so that every kernel runs whole
   // blocks; padded lanes are stepped like the others and never reported.
   AlignedVector<float> obs_, final_obs_, reward_;
+  bool true_obs_on_ = false;                      // enable_true_obs()
+  AlignedVector<float> true_obs_, final_true_obs_;  // padded_ x obs_dim_ while on, else empty
   std::array<AlignedVector<float>, kNumRewardTerms> terms_;
   AlignedVector<std::uint8_t> terminated_, truncated_, outcome_;
   std::vector<EpisodeStats> finished_;

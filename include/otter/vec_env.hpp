@@ -12,6 +12,7 @@
 
 #include <cstdint>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -71,6 +72,16 @@ class VecEnv {
   virtual const std::uint8_t* truncated() const = 0;   // num_envs, 0/1
   // Episodes that ended in the last step(), in env order.
   virtual const std::vector<EpisodeStats>& finished() const = 0;
+
+  // Privileged input of an asymmetric critic: the observation of the true state, in obs()'s layout
+  // (num_envs x obs_dim), and of the episodes that ended in the last step (like final_obs()); both
+  // nullptr until enable_true_obs(true), then written by reset() and step(). An env without one
+  // throws std::invalid_argument from enable_true_obs(true).
+  virtual void enable_true_obs(bool on) {
+    if (on) throw std::invalid_argument("this environment has no observation of the true state (enable_true_obs)");
+  }
+  virtual const float* true_obs() const { return nullptr; }
+  virtual const float* final_true_obs() const { return nullptr; }
 
   // The task's mirror symmetry (above), or nullopt when it has none; then *why_not (if given)
   // says why (for DockingEnv: which config key breaks the symmetry).

@@ -73,6 +73,9 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
   if (B < M) throw std::invalid_argument("PPO: batch smaller than the number of minibatches");
   // Flat (B, ...) views of the time-major storage; sample b = t * N + env.
   auto obs = buf.obs.narrow(0, 0, T).reshape({B, buf.obs_dim});
+  // The value network's input: obs, or with ppo.asymmetric_critic the true state's observation.
+  const bool asym = buf.critic_obs.defined();
+  auto vobs = asym ? buf.critic_obs.narrow(0, 0, T).reshape({B, buf.obs_dim}) : obs;
   auto act = buf.actions.reshape({B, buf.act_dim});
   auto old_logp = buf.logprobs.reshape({B});
   auto adv = buf.advantages.reshape({B});
@@ -180,7 +183,7 @@ UpdateStats PPOUpdater::update(const RolloutBuffer& buf, double lr, at::Generato
           // Clipped surrogate (detail 1.8).
           auto pg_sum = torch::max(-adv_c * ratio, -adv_c * ratio.clamp(1 - clip, 1 + clip)).sum();
           // Value loss, optionally clipped around the old value (detail 1.9).
-          auto v = m->value(o);
+          auto v = m->value(asym ? vobs.index_select(0, idx_c) : o);
           torch::Tensor v_sum;
           if (cfg_.clip_vloss) {
             auto old_v_c = old_v.index_select(0, idx_c);

@@ -121,6 +121,16 @@ Trainer::Trainer(const RunConfig& cfg, VecEnv& env, Comm* comm, bool rank_sampli
   if (cfg.train.total_steps > 0) planned_iters_ = std::max<std::int64_t>(1, (cfg.train.total_steps + batch - 1) / batch);
   env_obs_ = torch::from_blob(const_cast<float*>(env.obs()), {N_, obs_dim_}, torch::kFloat32);
   env_final_obs_ = torch::from_blob(const_cast<float*>(env.final_obs()), {N_, obs_dim_}, torch::kFloat32);
+  if (cfg.ppo.asymmetric_critic) {
+    try {
+      env.enable_true_obs(true);
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(std::string("ppo.asymmetric_critic = true, but ") + e.what());
+    }
+    env_true_obs_ = torch::from_blob(const_cast<float*>(env.true_obs()), {N_, obs_dim_}, torch::kFloat32);
+    env_final_true_obs_ = torch::from_blob(const_cast<float*>(env.final_true_obs()), {N_, obs_dim_}, torch::kFloat32);
+    buf_.critic_obs = torch::zeros({T_ + 1, N_, obs_dim_}, torch::kFloat32);
+  }
   env_.reset(cfg.train.seed);
   // every raw observation enters the statistics once, when first seen
   if (comm_)
@@ -198,6 +208,12 @@ void Trainer::rollout(IterationMetrics& m) {
   // obs[0] = the env's current obs; its statistics were updated when it was first seen.
   auto obs0 = b.obs[0];
   obs_norm_.normalize(env_obs_, obs0);
+  const bool asym = b.critic_obs.defined();
+  if (asym) {
+    auto c0 = b.critic_obs[0];
+    obs_norm_.normalize(env_true_obs_, c0);
+  }
+  const torch::Tensor& vin = b.value_input();
   float* env_act = b.env_actions.data_ptr<float>();
   const std::size_t act_count = static_cast<std::size_t>(N_) * act_dim_;
   const int W = updater_.workers();
@@ -213,7 +229,7 @@ void Trainer::rollout(IterationMetrics& m) {
       if (len == 0) return;
       auto ob = b.obs[t].narrow(0, r0, len);
       auto mean = net->action_mean(ob);
-      b.values[t].narrow(0, r0, len).copy_(net->value(ob));
+      b.values[t].narrow(0, r0, len).copy_(net->value(asym ? vin[t].narrow(0, r0, len) : ob));
       auto a = b.actions[t].narrow(0, r0, len);
       at::addcmul_out(a, mean, b.noise[t].narrow(0, r0, len), std_dev);  // a = mean + std * eps
       b.logprobs[t].narrow(0, r0, len).copy_(gaussian_log_prob(a, mean, log_std));
@@ -249,7 +265,7 @@ void Trainer::rollout(IterationMetrics& m) {
       if (!rows.empty()) {
         const auto tb = clock::now();
         auto idx = torch::tensor(rows, torch::kInt64);
-        auto fobs = obs_norm_.normalize(env_final_obs_.index_select(0, idx));
+        auto fobs = obs_norm_.normalize((asym ? env_final_true_obs_ : env_final_obs_).index_select(0, idx));
         b.final_values[t].index_copy_(0, idx, model_->value(fobs));
         inf_s += since(tb);
       }
@@ -267,9 +283,13 @@ void Trainer::rollout(IterationMetrics& m) {
     }
     auto next = b.obs[t + 1];
     obs_norm_.normalize(env_obs_, next);
+    if (asym) {
+      auto cn = b.critic_obs[t + 1];
+      obs_norm_.normalize(env_true_obs_, cn);
+    }
   }
   const auto tv = clock::now();
-  b.values[T_].copy_(model_->value(b.obs[T_]));
+  b.values[T_].copy_(model_->value(vin[T_]));
   inf_s += since(tv);
   bool bad = !torch::isfinite(b.rewards).all().item<bool>() || !torch::isfinite(b.obs).all().item<bool>() ||
              !torch::isfinite(b.values).all().item<bool>();

@@ -25,6 +25,10 @@ struct RolloutBuffer {
   torch::Tensor final_values;  // (T, N) V_old(final_obs) where truncated[t], else 0
   torch::Tensor advantages;    // (T, N) written by compute_gae
   torch::Tensor returns;       // (T, N) advantages + values[0:T]
+  // ppo.asymmetric_critic: the value network's input, (T+1, N, obs_dim) normalised observations of
+  // the true state; undefined otherwise (the value network then reads obs).
+  torch::Tensor critic_obs;
+  const torch::Tensor& value_input() const { return critic_obs.defined() ? critic_obs : obs; }
 };
 
 // GAE over a time-major batch. Inputs are contiguous CPU tensors of the shapes above:

@@ -135,6 +135,7 @@ class Trainer {
   RewardScaler rew_scale_;
   RolloutBuffer buf_;
   torch::Tensor env_obs_, env_final_obs_;  // from_blob views of the env's buffers
+  torch::Tensor env_true_obs_, env_final_true_obs_;  // the same of true_obs() (ppo.asymmetric_critic)
   double gamma_, lambda_;  // per control step
   std::int64_t iteration_ = 0, global_step_ = 0, planned_iters_ = 0;
   double wall_offset_ = 0;  // wall time of the runs before a resume [s]
