@@ -20,9 +20,8 @@
 //                  off (BM_EnvStepFaults) they cost nothing
 //   BM_EnvStepNav  BM_EnvStep with the navigation filter (obs.nav_filter_tau_s = 0.5 s, obs.nav_gate_m
 //                  = 1 m; §4a): its state per env and a sincos per observation; off it costs nothing
-//   BM_EnvStepFaultsTrueObs  BM_EnvStepFaults with the navigation filter and the true-state
-//                  observation of an asymmetric critic (ppo.asymmetric_critic): a second,
-//                  noise-free observation pass; compare with BM_EnvStepFaults (filter only: + Nav)
+//   BM_EnvStepFaultsTrueObs  BM_EnvStepFaults with the true-state observation of an asymmetric
+//                  critic (ppo.asymmetric_critic): a second, noise-free observation pass
 //
 //   ./bench_env --benchmark_filter='N:4096/' --benchmark_repetitions=3
 //
@@ -102,14 +101,11 @@ void BM_EnvStepNav(benchmark::State& state) {
   step_env<DockingEnv>(state, cfg);
 }
 
-// The asymmetric critic's input as models/case3_robust.pt's recipe trains with it: faults and the
-// navigation filter on, plus the true-state observation (ppo.asymmetric_critic).
+// BM_EnvStepFaults plus the true-state observation of an asymmetric critic (ppo.asymmetric_critic).
 void BM_EnvStepFaultsTrueObs(benchmark::State& state) {
   TaskConfig cfg = bench::case3_config();
   cfg.faults.enabled = true;
   cfg.obs.valid_flags = true;
-  cfg.obs.nav_filter_tau_s = 0.5;
-  cfg.obs.nav_gate_m = 1.0;
   step_env<DockingEnv>(state, cfg, true);
 }
 
