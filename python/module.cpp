@@ -278,6 +278,19 @@ PYBIND11_MODULE(_core, m) {
         const auto& e = self.cast<const DockingEnv&>();
         return view(e.final_obs(), e.num_envs(), e.obs_dim(), self);
       })
+      // The observation of the true state (an asymmetric critic's input): enable first, then view
+      // (enabling allocates the buffers).
+      .def("enable_true_obs", [](DockingEnv& e, bool on) { e.enable_true_obs(on); }, py::arg("on"))
+      .def("true_obs_view", [](py::object self) {
+        const auto& e = self.cast<const DockingEnv&>();
+        if (e.true_obs() == nullptr) throw py::value_error("the true-state observation is off (enable_true_obs)");
+        return view(e.true_obs(), e.num_envs(), e.obs_dim(), self);
+      })
+      .def("final_true_obs_view", [](py::object self) {
+        const auto& e = self.cast<const DockingEnv&>();
+        if (e.final_true_obs() == nullptr) throw py::value_error("the true-state observation is off (enable_true_obs)");
+        return view(e.final_true_obs(), e.num_envs(), e.obs_dim(), self);
+      })
       .def("reward_view", [](py::object self) {
         const auto& e = self.cast<const DockingEnv&>();
         return view(e.reward(), e.num_envs(), 0, self);

@@ -132,14 +132,20 @@ class DockingVecEnv:
     built-in defaults (case 3 with measured current). overrides: {"table.key": value} or
     ["table.key=value"]. threads: the env's OpenMP threads (0 = all cores; results never depend
     on it). seed: the seed of the first reset() without its own. copy: return fresh arrays from
-    reset/step instead of the env's buffers.
+    reset/step instead of the env's buffers. true_obs: also compute the observation of the true
+    state (true_obs(), info["final_true_obs"]), for an asymmetric critic.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
     render_mode = None
 
-    def __init__(self, config=None, num_envs=4096, seed=0, threads=0, overrides=None, copy=False):
+    def __init__(self, config=None, num_envs=4096, seed=0, threads=0, overrides=None, copy=False, true_obs=False):
         self._env = _core.Env(_config_list(config), _override_list(overrides), int(num_envs), int(seed), int(threads))
+        self._true_obs = self._final_true_obs = None
+        if true_obs:
+            self._env.enable_true_obs(True)  # before the views: enabling allocates the buffers
+            self._true_obs = self._env.true_obs_view()
+            self._final_true_obs = self._env.final_true_obs_view()
         self.num_envs = self._env.num_envs
         self.copy = bool(copy)
         self._seed = int(seed)
@@ -200,11 +206,26 @@ class DockingVecEnv:
         episode = {"r": r, "l": length, "t": length * self.control_period, "_r": mask, "_l": mask, "_t": mask}
         final_info = {"episode": episode, "_episode": mask, "success": success, "_success": mask,
                       "outcome": outcome, "_outcome": mask}
-        return {"final_obs": final_obs, "_final_obs": mask, "final_info": final_info, "_final_info": mask,
+        info = {"final_obs": final_obs, "_final_obs": mask, "final_info": final_info, "_final_info": mask,
                 "episode": episode, "_episode": mask, "success": success, "_success": mask,
                 "outcome": outcome, "_outcome": mask}
+        if self._final_true_obs is not None:
+            final_true = np.zeros_like(self._obs)
+            final_true[idx] = self._final_true_obs[idx]
+            info["final_true_obs"] = final_true
+            info["_final_true_obs"] = mask
+        return info
 
     # ---- beyond the Gymnasium API -------------------------------------------------------------
+    def true_obs(self):
+        """(num_envs, obs_dim) float32 view: the observation of the true state, in obs's layout with
+        no sensor noise, no faults and no navigation filter (validity flags 1): an asymmetric
+        critic's input. Needs DockingVecEnv(true_obs=True); the ended episodes' last ones are
+        info["final_true_obs"] (mask info["_final_true_obs"])."""
+        if self._true_obs is None:
+            raise RuntimeError("the true-state observation is off: construct DockingVecEnv(..., true_obs=True)")
+        return self._out(self._true_obs)
+
     def reward_terms(self):
         """Each reward term of the last step, {name: (num_envs,) float32 view}; reward is
         r_ed + r_ed_dot + r_epsi + r_u - r_n - r_adot - r_over + terminal."""

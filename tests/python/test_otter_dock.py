@@ -44,6 +44,31 @@ def test_observations_rewards_and_flags_equal_the_cpp_env(tmp_path):
     assert ended > 0  # autoresets were compared too
 
 
+def test_true_obs_is_the_observation_of_an_exactly_measured_env():
+    noisy = {"faults.enabled": True, "obs.valid_flags": True, "sim.max_steps": 120}
+    exact = dict(noisy, **{"faults.enabled": False, "sensors.enabled": False})
+    a = otter_dock.DockingVecEnv(config=CASE3, num_envs=40, seed=3, threads=1, overrides=noisy, true_obs=True)
+    b = otter_dock.DockingVecEnv(config=CASE3, num_envs=40, seed=3, threads=1, overrides=exact)
+    a.reset(seed=3)
+    obs_b, _ = b.reset(seed=3)
+    np.testing.assert_array_equal(a.true_obs(), obs_b)
+    ended = 0
+    for k in range(300):
+        act = random_actions(40, k)
+        obs_a, *_, info_a = a.step(act)
+        obs_b, *_, info_b = b.step(act)
+        np.testing.assert_array_equal(a.true_obs(), obs_b, err_msg=f"step {k}")
+        if info_a:
+            np.testing.assert_array_equal(info_a["_final_true_obs"], info_b["_final_obs"])
+            np.testing.assert_array_equal(info_a["final_true_obs"], info_b["final_obs"])
+            ended += int(info_a["_final_true_obs"].sum())
+            assert "final_true_obs" not in info_b  # only with true_obs=True
+        assert not np.array_equal(obs_a, a.true_obs())  # the policy's observation is measured
+    assert ended > 40
+    with pytest.raises(RuntimeError, match="true_obs=True"):
+        b.true_obs()
+
+
 def test_thread_count_changes_nothing():
     outs = []
     for threads in (1, 2):
