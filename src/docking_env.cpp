@@ -636,10 +636,13 @@ void DockingEnv::enable_true_obs(bool on) {
 void DockingEnv::observe_true_all() {
   if (!true_obs_on_) return;
   alignas(64) float soa[kMaxObs * kBlock];
-  for (int b = 0; b < state_.blocks(); ++b) {
-    observe_true_block(b, soa);
-    write_rows(soa, b, (1u << kBlock) - 1, true_obs_.data());
-  }
+  for (int b = 0; b < state_.blocks(); ++b) observe_true_rows(b, soa, (1u << kBlock) - 1);
+}
+
+void DockingEnv::observe_true_rows(int b, float* soa, std::uint32_t lanes) {
+  if (!true_obs_on_) return;
+  observe_true_block(b, soa);
+  write_rows(soa, b, lanes, true_obs_.data());
 }
 
 void DockingEnv::begin_episode(int i) {
@@ -1142,10 +1145,7 @@ void DockingEnv::step_blocks_range(int b0, int b1, const float* actions, Scratch
     } else {
       observe_block(b, s.obs, (1u << kBlock) - 1);
       write_rows(s.obs, b, (1u << kBlock) - 1, obs_.data());
-      if (true_obs_on_) {
-        observe_true_block(b, s.obs);
-        write_rows(s.obs, b, (1u << kBlock) - 1, true_obs_.data());
-      }
+      observe_true_rows(b, s.obs, (1u << kBlock) - 1);
     }
     publish_block(b, s);
   }
@@ -1187,10 +1187,7 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
   }
   observe_block(b, s.obs, (1u << kBlock) - 1);
   write_rows(s.obs, b, (1u << kBlock) - 1, obs_.data());
-  if (true_obs_on_) {
-    observe_true_block(b, s.obs);
-    write_rows(s.obs, b, (1u << kBlock) - 1, true_obs_.data());
-  }
+  observe_true_rows(b, s.obs, (1u << kBlock) - 1);
   if (!ended) return;
   for (int l = 0; l < kBlock; ++l) {
     if (!(ended >> l & 1u)) continue;
@@ -1215,10 +1212,7 @@ void DockingEnv::finish_block_scalar(int b, Scratch& s) {
   // the other lanes' advanced above).
   observe_block(b, s.obs, ended);
   write_rows(s.obs, b, ended, obs_.data());
-  if (true_obs_on_) {
-    observe_true_block(b, s.obs);
-    write_rows(s.obs, b, ended, true_obs_.data());
-  }
+  observe_true_rows(b, s.obs, ended);
 }
 
 void DockingEnv::step(const float* actions, std::size_t count) {

@@ -201,9 +201,11 @@ class DockingEnv final : public VecEnv, public EnvSnapshot {
   void observe_block(int b, float* out, std::uint32_t update);
   void observe_faults_block(int b, const detail::ObsArgs& a, float* out, std::uint32_t update);
   detail::ObsArgs obs_args(int b) const;  // block b's true state, current, step counts and noise keys
-  // enable_true_obs(): block b's true-state observation (rows obs_dim x kBlock), and all blocks'
-  // into true_obs_ (nothing while off).
+  // enable_true_obs(): block b's true-state observation (rows obs_dim x kBlock) in `out`; the same
+  // written into true_obs_ for the lanes in `lanes` (soa: block scratch), and for all blocks;
+  // the last two do nothing while off.
   void observe_true_block(int b, float* out) const;
+  void observe_true_rows(int b, float* soa, std::uint32_t lanes);
   void observe_true_all();
   void shaft_speed_rows(int b, float* out) const;  // obs.shaft_speeds rows of block b, if on
   detail::NavArgs nav_args(int b, const std::int32_t* upd);

@@ -229,7 +229,7 @@ void Trainer::rollout(IterationMetrics& m) {
       if (len == 0) return;
       auto ob = b.obs[t].narrow(0, r0, len);
       auto mean = net->action_mean(ob);
-      b.values[t].narrow(0, r0, len).copy_(net->value(asym ? vin[t].narrow(0, r0, len) : ob));
+      b.values[t].narrow(0, r0, len).copy_(net->value(vin[t].narrow(0, r0, len)));
       auto a = b.actions[t].narrow(0, r0, len);
       at::addcmul_out(a, mean, b.noise[t].narrow(0, r0, len), std_dev);  // a = mean + std * eps
       b.logprobs[t].narrow(0, r0, len).copy_(gaussian_log_prob(a, mean, log_std));
